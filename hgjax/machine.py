@@ -1,0 +1,148 @@
+"""The per-finger state machine of the grasp search (SPEC §2), as pure JAX.
+
+Each finger is in one phase:
+
+* `CONVEX`, `CONCAVE`: in contact, using the force law of that curvature belief;
+* `RECOVER`: its last probe failed (no surface within reach of the approach, target out
+  of reach, or a link would pass through the object); it retries with the heuristics
+  of `RECOVERY_FACTORS`, one per control step, each costing the time of its motion;
+* `DONE`: the grasp is found (every finger in contact, net force and moment small);
+* `TIMEOUT`: the terminal failure state — the trial's time ran out, or recovery was
+  exhausted (the trial's outcome class says which).
+
+A control step is `command` (what each finger does next) followed, once the probe has
+run, by `transition` (what it learned). The convex-only controller is the same machine
+with `params.switching` False: the belief never leaves convex, decided at trace time.
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from hgjax import controller
+from hgjax.params import ControllerParams
+
+
+class Phase(enum.IntEnum):
+    CONVEX = 0
+    CONCAVE = 1
+    RECOVER = 2
+    DONE = 3
+    TIMEOUT = 4
+
+
+RECOVERY_FACTORS = (0.5, 0.25, 0.0)
+"""Recovery attempt a retries the failed displacement scaled by RECOVERY_FACTORS[a]:
+half the step, a quarter of it, then 0 — a re-approach of the last good contact along
+its normal. After the last one the contact is lost for good."""
+
+
+class Fingers(NamedTuple):
+    """Controller state of k fingers."""
+
+    phase: jnp.ndarray  # (k,) int32, a `Phase`
+    concave: jnp.ndarray  # (k,) bool, curvature belief: the law to use / return to
+    attempt: jnp.ndarray  # (k,) int32, recovery attempts used so far
+    pending: jnp.ndarray  # (k, 3) the displacement that failed, retried in RECOVER
+
+
+class Event(NamedTuple):
+    """What one probe told each of k fingers."""
+
+    touched: jnp.ndarray  # (k,) bool, the probe ended on the surface, reachable, links clear
+    sigma: jnp.ndarray  # (k,) curvature signal of the new touch against the last, m
+    moved: jnp.ndarray  # (k, 3) the displacement that was commanded
+
+
+def init(k: int, dtype=jnp.float32) -> Fingers:
+    """Every finger in contact after the first touch, believing convex."""
+    return Fingers(
+        phase=jnp.full((k,), Phase.CONVEX, jnp.int32),
+        concave=jnp.zeros((k,), bool),
+        attempt=jnp.zeros((k,), jnp.int32),
+        pending=jnp.zeros((k, 3), dtype),
+    )
+
+
+def command(fingers: Fingers, dx_law: jnp.ndarray) -> jnp.ndarray:
+    """The displacement each finger executes next (k, 3); zero for terminal fingers."""
+    factors = jnp.asarray(RECOVERY_FACTORS, dx_law.dtype)
+    a = jnp.clip(fingers.attempt, 0, len(RECOVERY_FACTORS) - 1)
+    retry = factors[a][:, None] * fingers.pending
+    in_law = fingers.phase <= Phase.CONCAVE
+    return jnp.where(
+        in_law[:, None], dx_law, jnp.where((fingers.phase == Phase.RECOVER)[:, None], retry, 0.0)
+    )
+
+
+def active(fingers: Fingers) -> jnp.ndarray:
+    """Fingers that probe this step (k,): not DONE, not TIMEOUT."""
+    return fingers.phase <= Phase.RECOVER
+
+
+def in_contact(fingers: Fingers) -> jnp.ndarray:
+    """Fingers whose current contact is good (k,)."""
+    return (fingers.phase == Phase.CONVEX) | (fingers.phase == Phase.CONCAVE)
+
+
+def _law_phase(concave):
+    return jnp.where(concave, Phase.CONCAVE, Phase.CONVEX).astype(jnp.int32)
+
+
+def _belief(concave, sigma, params: ControllerParams):
+    """The curvature update, if this controller switches.
+
+    `params.switching` is a Python bool for a controller fixed at trace time (False: the
+    CONCAVE law does not exist in the program), or a traced bool when a batch mixes
+    both controllers as data.
+    """
+    if params.switching is False:
+        return concave
+    new = controller.update_belief(concave, sigma, params)
+    return new if params.switching is True else jnp.where(params.switching, new, concave)
+
+
+def _finger_transition(f: Fingers, touched, sigma, moved, params: ControllerParams) -> Fingers:
+    """One finger's transition, chosen by `lax.switch` on its phase."""
+
+    def in_law(f):
+        concave = _belief(f.concave, sigma, params)
+        lost = Fingers(jnp.int32(Phase.RECOVER), f.concave, jnp.int32(0), moved)
+        kept = Fingers(_law_phase(concave), concave, jnp.int32(0), f.pending)
+        return jax.tree.map(lambda a, b: jnp.where(touched, a, b), kept, lost)
+
+    def recover(f):
+        concave = _belief(f.concave, sigma, params)
+        back = Fingers(_law_phase(concave), concave, jnp.int32(0), jnp.zeros_like(f.pending))
+        attempt = f.attempt + 1
+        exhausted = attempt >= len(RECOVERY_FACTORS)
+        phase = jnp.where(exhausted, Phase.TIMEOUT, Phase.RECOVER).astype(jnp.int32)
+        again = Fingers(phase, f.concave, attempt, f.pending)
+        return jax.tree.map(lambda a, b: jnp.where(touched, a, b), back, again)
+
+    def stay(f):
+        return f
+
+    return jax.lax.switch(f.phase, (in_law, in_law, recover, stay, stay), f)
+
+
+def transition(fingers: Fingers, event: Event, params: ControllerParams) -> Fingers:
+    """Every active finger's next state after a probe.
+
+    Args:
+      fingers: current state of k fingers.
+      event: what the probe found for each finger.
+      params: the switching flag (static) and curvature thresholds a1, a2.
+    """
+    step = jax.vmap(lambda f, t, s, m: _finger_transition(f, t, s, m, params))
+    return step(fingers, event.touched, event.sigma, event.moved)
+
+
+def finish(fingers: Fingers, done: jnp.ndarray, timed_out: jnp.ndarray) -> Fingers:
+    """Trial-level ends: the done test passed (all to DONE) or time ran out (TIMEOUT)."""
+    phase = jnp.where(done, Phase.DONE, jnp.where(timed_out, Phase.TIMEOUT, fingers.phase))
+    return fingers._replace(phase=jnp.where(active(fingers), phase, fingers.phase).astype(jnp.int32))

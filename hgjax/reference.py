@@ -1,0 +1,118 @@
+"""The control law and state machine again, in plain loop-based NumPy.
+
+Written straight from SPEC §1–§2, sharing no code with `hgjax.controller` or
+`hgjax.machine`, so that the tests compare two independent readings of the
+equations. The serial CPU baseline (`hgjax.serial`) runs on it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hgjax.machine import RECOVERY_FACTORS, Phase
+from hgjax.params import ControllerParams
+
+
+def _norm(v) -> float:
+    return float(np.sqrt(sum(float(c) * float(c) for c in v)))
+
+
+def _unit(v, eps: float) -> np.ndarray:
+    n = _norm(v)
+    return np.asarray(v, float) / n if n > eps else np.zeros(3)
+
+
+def net_wrench(x, n):
+    """(f_n, m_n) for unit forces f_i = −n_i, moment about the contacts' centroid."""
+    x = np.asarray(x, float)
+    n = np.asarray(n, float)
+    k = len(x)
+    c = sum(x[i] for i in range(k)) / k
+    f_n = np.zeros(3)
+    m_n = np.zeros(3)
+    for i in range(k):
+        f_i = -n[i]
+        f_n += f_i
+        m_n += np.cross(x[i] - c, f_i)
+    return f_n, m_n
+
+
+def is_done(x, n, params: ControllerParams) -> bool:
+    f_n, m_n = net_wrench(x, n)
+    return _norm(f_n) < params.tau_f and _norm(m_n) < params.tau_m
+
+
+def displacements(x, n, concave, params: ControllerParams) -> np.ndarray:
+    """Δx (k, 3): one contact at a time, exactly as SPEC §1 writes it."""
+    x = np.asarray(x, float)
+    n = np.array([_unit(v, params.eps) for v in np.asarray(n, float)])
+    f_n, m_n = net_wrench(x, n)
+    out = np.zeros_like(x)
+    for i in range(len(x)):
+        f_i = -n[i]
+        sign = -1.0 if concave[i] else 1.0
+        d_f = sign * params.beta * f_n
+        d_m = params.gamma * np.cross(m_n, f_i)
+        vv = float(d_f @ d_f)
+        N = np.eye(3) - np.outer(d_f, d_f) / vv if _norm(d_f) > params.eps else np.eye(3)
+        d = d_f + N @ d_m
+        P = np.eye(3) - np.outer(n[i], n[i])
+        d = P @ d
+        if _norm(d) > params.eps:
+            out[i] = params.step_size * d / _norm(d)
+    return out
+
+
+def curvature_signal(x_prev, n_prev, x, n) -> float:
+    """σ = Δfᵀ Δx with f = −n."""
+    df = -(np.asarray(n, float) - np.asarray(n_prev, float))
+    dx = np.asarray(x, float) - np.asarray(x_prev, float)
+    return float(df @ dx)
+
+
+def update_belief(concave: bool, sigma: float, params: ControllerParams) -> bool:
+    if sigma < -params.a1:
+        return False
+    if sigma > params.a2:
+        return True
+    return bool(concave)
+
+
+class Finger:
+    """One finger's controller state, mutable, for the serial loop."""
+
+    def __init__(self):
+        self.phase = Phase.CONVEX
+        self.concave = False
+        self.attempt = 0
+        self.pending = np.zeros(3)
+
+    def command(self, dx_law) -> np.ndarray:
+        if self.phase in (Phase.CONVEX, Phase.CONCAVE):
+            return np.asarray(dx_law, float)
+        if self.phase == Phase.RECOVER:
+            return RECOVERY_FACTORS[self.attempt] * self.pending
+        return np.zeros(3)
+
+    def transition(self, touched: bool, sigma: float, moved, params: ControllerParams):
+        if self.phase in (Phase.CONVEX, Phase.CONCAVE):
+            if touched:
+                if params.switching:
+                    self.concave = update_belief(self.concave, sigma, params)
+                self.phase = Phase.CONCAVE if self.concave else Phase.CONVEX
+                self.attempt = 0
+            else:
+                self.phase = Phase.RECOVER
+                self.attempt = 0
+                self.pending = np.asarray(moved, float).copy()
+        elif self.phase == Phase.RECOVER:
+            if touched:
+                if params.switching:
+                    self.concave = update_belief(self.concave, sigma, params)
+                self.phase = Phase.CONCAVE if self.concave else Phase.CONVEX
+                self.attempt = 0
+                self.pending = np.zeros(3)
+            else:
+                self.attempt += 1
+                if self.attempt >= len(RECOVERY_FACTORS):
+                    self.phase = Phase.TIMEOUT

@@ -1,0 +1,244 @@
+"""A grasp-search trial as one pure JAX function, batched over trials with `jax.vmap`.
+
+A trial: the open hand closes until both fingertips touch the object; then, probe
+after probe, the control law moves the contacts and the state machine follows what
+each probe found, until the grasp is done, a contact is lost for good, or the
+simulated time passes `t_max`. Everything a sweep varies — object pose, step size,
+controller, seed — is a per-trial input, so one compile serves a whole sweep on every
+object whose triangles are padded to the same count.
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from hgjax import controller, machine
+from hgjax.geometry import Triangles, quat_to_mat
+from hgjax.kinematics import Hand
+from hgjax.machine import Fingers, Phase
+from hgjax.params import ControllerParams
+from hgjax.probe import Pose, first_touch, probe
+
+HISTORY = 16
+"""Probes of contact history kept to tell a stuck equilibrium from cycling at timeout."""
+STUCK_FRACTION = 0.5
+"""At timeout, contacts that stayed within this fraction of a step of their mean over
+the last HISTORY probes were stuck at an equilibrium; otherwise they were cycling."""
+
+
+class Status(enum.IntEnum):
+    RUNNING = 0
+    DONE = 1
+    TIMEOUT = 2
+    LOST = 3
+    UNREACHABLE = 4
+    NONFINITE = 5
+
+
+OUTCOMES = ("done", "timeout_equilibrium", "timeout_cycling", "lost_contact", "unreachable", "nonfinite")
+
+
+class TrialInputs(NamedTuple):
+    """Per-trial inputs; batch them along a leading axis."""
+
+    quat: jnp.ndarray  # (4,) object orientation, wxyz
+    pos: jnp.ndarray  # (3,) object position, m
+    step_size: jnp.ndarray  # () m
+    switching: jnp.ndarray  # () bool: switching controller, else convex-only
+    seed: jnp.ndarray  # () uint32: this trial's sensing-noise stream
+
+
+class Trial(NamedTuple):
+    """State of one trial between probes (k fingers)."""
+
+    q: jnp.ndarray  # (nq,) joint angles, rad
+    x: jnp.ndarray  # (k, 3) current contacts, m
+    n: jnp.ndarray  # (k, 3) sensed outward normals at them
+    fingers: Fingers
+    t: jnp.ndarray  # () simulated time, s
+    probes: jnp.ndarray  # () int32 control steps taken
+    recoveries: jnp.ndarray  # () int32 failed probes (each starts or continues a recovery)
+    status: jnp.ndarray  # () int32, a `Status`
+    key: jnp.ndarray  # PRNG key of the sensing noise
+    history: jnp.ndarray  # (HISTORY, k, 3) latest contacts, a ring buffer
+
+
+class Result(NamedTuple):
+    """What a finished trial reports."""
+
+    outcome: jnp.ndarray  # () int32 index into OUTCOMES
+    time_s: jnp.ndarray  # () simulated seconds
+    n_probes: jnp.ndarray  # () int32
+    recoveries: jnp.ndarray  # () int32
+    force_residual: jnp.ndarray  # () |f_n| at the end
+    moment_residual: jnp.ndarray  # () |m_n| at the end, m
+    x: jnp.ndarray  # (k, 3) final contacts, m
+    n: jnp.ndarray  # (k, 3) final sensed normals
+
+
+def _sense(key, n, params: ControllerParams):
+    """Sensed normals: the true ones turned by Gaussian angular noise (off when 0)."""
+    noisy = n + params.noise_rad * jax.random.normal(key, n.shape, n.dtype)
+    return controller.unit_normals(noisy, params.eps)
+
+
+def _trial_params(params: ControllerParams, inputs: TrialInputs) -> ControllerParams:
+    return params.replace(step_size=inputs.step_size, switching=inputs.switching)
+
+
+def _pose(inputs: TrialInputs) -> Pose:
+    return Pose(rot=quat_to_mat(inputs.quat), pos=inputs.pos)
+
+
+def _elapsed(path, move, params):
+    """Time of one control step: fingers move together, the slowest sets the pace."""
+    return jnp.max(jnp.where(move, path / params.speed + params.dwell, 0.0))
+
+
+def _finite(*trees):
+    leaves = [leaf for tree in trees for leaf in jax.tree.leaves(tree)]
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in leaves if leaf.dtype.kind == "f"]))
+
+
+def _grasped(fingers: Fingers, x, n, params):
+    return jnp.all(machine.in_contact(fingers)) & controller.is_done(x, n, params)
+
+
+def init(hand: Hand, tris: Triangles, inputs: TrialInputs, params: ControllerParams) -> Trial:
+    """The trial after the first touch."""
+    params = _trial_params(params, inputs)
+    pose = _pose(inputs)
+    touch, clear = first_touch(hand, tris, pose, params)
+    key, sub = jax.random.split(jax.random.fold_in(jax.random.key(0), inputs.seed))
+    n = _sense(sub, touch.n, params)
+    k = touch.x.shape[0]
+    fingers = machine.init(k, touch.x.dtype)
+    started = clear & jnp.all(touch.ok)
+    done = started & _grasped(fingers, touch.x, n, params)
+    status = jnp.where(started, jnp.where(done, Status.DONE, Status.RUNNING), Status.UNREACHABLE)
+    fingers = machine.finish(fingers, done, ~started)
+    return Trial(
+        q=touch.q,
+        x=touch.x,
+        n=n,
+        fingers=fingers,
+        t=_elapsed(touch.path, jnp.ones(k, bool), params),
+        probes=jnp.int32(0),
+        recoveries=jnp.int32(0),
+        status=status.astype(jnp.int32),
+        key=key,
+        history=jnp.broadcast_to(touch.x, (HISTORY,) + touch.x.shape),
+    )
+
+
+def step(hand: Hand, tris: Triangles, inputs: TrialInputs, params: ControllerParams, s: Trial) -> Trial:
+    """One control step: the law, one probe per active finger, the state machine."""
+    params = _trial_params(params, inputs)
+    dx = machine.command(s.fingers, controller.displacements(s.x, s.n, s.fingers.concave, params))
+    move = machine.active(s.fingers)
+    touch = probe(hand, tris, _pose(inputs), s.q, s.x, s.n, dx, move, params)
+    key, sub = jax.random.split(s.key)
+    n = jnp.where(touch.ok[:, None], _sense(sub, touch.n, params), s.n)
+    sigma = controller.curvature_signal(s.x, s.n, touch.x, n)
+    fingers = machine.transition(s.fingers, machine.Event(touch.ok, sigma, dx), params)
+    t = s.t + _elapsed(touch.path, move, params)
+    done = _grasped(fingers, touch.x, n, params)
+    lost = jnp.any(fingers.phase == Phase.TIMEOUT)
+    timed_out = t >= params.t_max
+    fingers = machine.finish(fingers, done, timed_out)
+    status = jnp.where(
+        done, Status.DONE, jnp.where(lost, Status.LOST, jnp.where(timed_out, Status.TIMEOUT, Status.RUNNING))
+    )
+    new = Trial(
+        q=touch.q,
+        x=touch.x,
+        n=n,
+        fingers=fingers,
+        t=t,
+        probes=s.probes + 1,
+        recoveries=s.recoveries + jnp.sum(move & ~touch.ok).astype(jnp.int32),
+        status=status.astype(jnp.int32),
+        key=key,
+        history=s.history.at[s.probes % HISTORY].set(touch.x),
+    )
+    # A state that went non-finite is kept as it was before, marked, and never a success.
+    return jax.lax.cond(
+        _finite(new.q, new.x, new.n, new.t),
+        lambda: new,
+        lambda: s._replace(status=jnp.int32(Status.NONFINITE)),
+    )
+
+
+def result(s: Trial, inputs: TrialInputs, params: ControllerParams) -> Result:
+    f_n, m_n = controller.net_wrench(s.x, s.n)
+    spread = jnp.max(jnp.linalg.norm(s.history - jnp.mean(s.history, axis=0), axis=-1))
+    stuck = spread < STUCK_FRACTION * inputs.step_size
+    by_status = jnp.array([0, 0, 1, 3, 4, 5], jnp.int32)  # Status -> OUTCOMES index
+    outcome = by_status[s.status] + jnp.where((s.status == Status.TIMEOUT) & ~stuck, 1, 0)
+    return Result(
+        outcome=outcome.astype(jnp.int32),
+        time_s=s.t,
+        n_probes=s.probes,
+        recoveries=s.recoveries,
+        force_residual=jnp.linalg.norm(f_n),
+        moment_residual=jnp.linalg.norm(m_n),
+        x=s.x,
+        n=s.n,
+    )
+
+
+def simulate(hand: Hand, tris: Triangles, inputs: TrialInputs, params: ControllerParams) -> Result:
+    """One whole trial, from the open hand to its outcome."""
+    s = init(hand, tris, inputs, params)
+    s = jax.lax.while_loop(
+        lambda s: s.status == Status.RUNNING,
+        lambda s: step(hand, tris, inputs, params, s),
+        s,
+    )
+    return result(s, inputs, params)
+
+
+class Record(NamedTuple):
+    """Per-probe record of one trial for replay (P probes; frozen after the end)."""
+
+    x: jnp.ndarray  # (P, k, 3)
+    n: jnp.ndarray  # (P, k, 3)
+    phase: jnp.ndarray  # (P, k) int32
+    force_residual: jnp.ndarray  # (P,)
+    moment_residual: jnp.ndarray  # (P,)
+    t: jnp.ndarray  # (P,)
+    status: jnp.ndarray  # (P,) int32
+
+
+def trace(hand: Hand, tris: Triangles, inputs: TrialInputs, params: ControllerParams, probes: int):
+    """A trial with its whole per-probe record: (Result, Record), record index 0 = first touch."""
+
+    def snap(s: Trial):
+        f_n, m_n = controller.net_wrench(s.x, s.n)
+        return (s.x, s.n, s.fingers.phase, jnp.linalg.norm(f_n), jnp.linalg.norm(m_n), s.t, s.status)
+
+    def body(s, _):
+        s = jax.lax.cond(s.status == Status.RUNNING, lambda: step(hand, tris, inputs, params, s), lambda: s)
+        return s, snap(s)
+
+    s0 = init(hand, tris, inputs, params)
+    s, rec = jax.lax.scan(body, s0, None, length=probes)
+    rec = [jnp.concatenate([a[None], b]) for a, b in zip(snap(s0), rec)]
+    return result(s, inputs, params), Record(*rec)
+
+
+def max_probes(params: ControllerParams) -> int:
+    """An upper bound on the probes of any trial: each costs at least one dwell."""
+    return int(params.t_max / params.dwell) + 1
+
+
+def batch(hand: Hand, tris: Triangles, inputs: TrialInputs, params: ControllerParams) -> Result:
+    """`simulate` over a batch of trials (leading axis of `inputs`)."""
+    return jax.vmap(simulate, in_axes=(None, None, 0, None))(hand, tris, inputs, params)
+
+
+batch_jit = jax.jit(batch)

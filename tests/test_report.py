@@ -1,0 +1,161 @@
+"""write_report end to end on a synthetic but realistic sweep."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from hgjax.errors import UserError
+from hgjax.report import write_report
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+FAILURES = ["timeout_equilibrium", "timeout_cycling", "lost_contact", "unreachable"]
+
+
+def synthetic_trials(seed=0, n=8):
+    """Trials shaped like a sweep: the switching controller wins on concave objects,
+    large steps fail, failures time out at 400 s."""
+    rng = np.random.default_rng(seed)
+    steps = [2.0, 6.0, 12.0]
+    plan = [
+        ("sphere", "sphere", 1.0, [np.nan], 0.0),
+        ("concave_cube", "concave_cube", 1.0, [0.0, 45.0, 90.0], 0.45),
+        ("size", "concave_cube", 1.5, [0.0, 45.0], 0.4),
+        ("size", "concave_cube", 0.5, [0.0, 45.0], 0.3),
+        ("random_pose", "capped_cylinder", 1.0, [np.nan], 0.2),
+        ("random_pose", "concave_cube", 1.0, [np.nan], 0.4),
+    ]
+    rows = []
+    for exp, obj, scale, orients, concave_gain in plan:
+        for ctrl in ("convex", "switching"):
+            for step in steps:
+                for orient in orients:
+                    p = 0.9 - 0.05 * step - (0 if ctrl == "switching" else concave_gain)
+                    for k in range(n):
+                        ok = bool(rng.random() < np.clip(p, 0.02, 0.98))
+                        rows.append(
+                            {
+                                "experiment": exp,
+                                "object": obj,
+                                "scale": scale,
+                                "controller": ctrl,
+                                "step_size_mm": step,
+                                "orientation_deg": orient,
+                                "seed": 100 + k,
+                                "trial": k,
+                                "success": ok,
+                                "outcome": "done" if ok else str(rng.choice(FAILURES)),
+                                "time_s": float(rng.gamma(4, 5 + step) if ok else 400.0),
+                                "n_probes": int(rng.integers(3, 150)),
+                                "force_residual": float(rng.uniform(0, 0.2)),
+                                "moment_residual": float(rng.uniform(0, 0.01)),
+                                "final_x": float(rng.normal()),  # an extra column to ignore
+                            }
+                        )
+    return pd.DataFrame(rows)
+
+
+@pytest.fixture(scope="module")
+def report_dir(tmp_path_factory):
+    run = tmp_path_factory.mktemp("run")
+    synthetic_trials().to_parquet(run / "trials.parquet")
+    (run / "run.json").write_text(json.dumps({"wall_s": 12.5, "device": "cpu"}))
+    (run / "sweep.toml").write_text("# ignored\n")
+    path = write_report(run)
+    return run, path
+
+
+def expected_figures():
+    names = [
+        f"{e}_{k}.png"
+        for e in ("sphere", "concave_cube", "size", "random_pose")
+        for k in ("success", "time")
+    ]
+    return names + ["concave_cube_success_map.png", "size_success_map.png"]
+
+
+def test_every_file_written(report_dir):
+    run, path = report_dir
+    assert path == run / "report.md"
+    for name in ["report.md", "summary.csv", "stats.json", *expected_figures()]:
+        assert (run / name).is_file(), name
+    assert not (run / "sphere_success_map.png").exists()
+    assert not (run / "random_pose_success_map.png").exists()
+    assert not list(run.glob(".*tmp")), "temporary files left behind"
+
+
+def test_pngs_are_real(report_dir):
+    run, _ = report_dir
+    for name in expected_figures():
+        data = (run / name).read_bytes()
+        assert data[:8] == PNG_MAGIC, name
+        assert 15_000 < len(data) < 2_000_000, (name, len(data))
+
+
+def test_stats_json_and_summary(report_dir):
+    run, _ = report_dir
+    stats = json.loads((run / "stats.json").read_text())
+    assert set(stats) == {"sphere", "concave_cube", "size", "random_pose"}
+    assert stats["size"]["objects"] == ["concave_cube x0.5", "concave_cube x1.5"]
+    assert "C(orientation) + C(object)" in stats["size"]["anova"]["formula"]
+    assert stats["sphere"]["anova"]["formula"] == "time_s ~ C(controller) * C(step_size)"
+    assert stats["concave_cube"]["fisher"]["p"] < 0.05
+    summary = pd.read_csv(run / "summary.csv")
+    assert summary["n"].sum() == len(synthetic_trials())
+    assert {"success_rate", "time_mean", "time_sd", "n_probes_mean"} <= set(summary.columns)
+
+
+def test_report_mentions_experiments_figures_and_findings(report_dir):
+    _, path = report_dir
+    md = path.read_text()
+    for exp in ("sphere", "concave_cube", "size", "random_pose"):
+        assert f"## Experiment `{exp}`" in md
+    for name in expected_figures():
+        assert f"]({name})" in md, name
+    assert "Run: " in md and "wall time 12.5 s" in md
+    assert "Fisher p = " in md
+    assert "The switching controller succeeded in" in md
+    assert "| term | df | F | p |" in md
+    assert "timeout_equilibrium" in md
+    assert "nan" not in md.lower().replace("nanos", "")
+
+
+def test_no_significant_difference_is_said(tmp_path):
+    df = synthetic_trials(seed=1)
+    df = df[df["experiment"] == "sphere"].copy()
+    df["success"] = np.tile([True, False], len(df) // 2)  # same rate for both controllers
+    df.loc[~df["success"], "outcome"] = "timeout_cycling"
+    df.loc[df["success"], "outcome"] = "done"
+    df.to_parquet(tmp_path / "trials.parquet")
+    md = write_report(tmp_path).read_text()
+    assert "no significant difference (Fisher p = 1)" in md
+
+
+def test_missing_directory_or_file_or_column_is_user_error(tmp_path):
+    with pytest.raises(UserError, match="no such run directory"):
+        write_report(tmp_path / "nope")
+    with pytest.raises(UserError, match="trials.parquet: missing"):
+        write_report(tmp_path)
+    synthetic_trials().drop(columns=["outcome", "time_s"]).to_parquet(tmp_path / "trials.parquet")
+    with pytest.raises(UserError, match="missing column.*outcome, time_s"):
+        write_report(tmp_path)
+    (tmp_path / "trials.parquet").write_text("not parquet")
+    with pytest.raises(UserError, match="cannot read"):
+        write_report(tmp_path)
+
+
+def test_degenerate_experiment_still_reports(tmp_path):
+    df = synthetic_trials(n=3)
+    df = df[(df["experiment"] == "size") & (df["controller"] == "convex")].copy()
+    df["success"] = False
+    df["outcome"] = "timeout_equilibrium"
+    df.to_parquet(tmp_path / "trials.parquet")
+    md = write_report(tmp_path).read_text()
+    stats = json.loads((tmp_path / "stats.json").read_text())["size"]
+    assert stats["fisher"]["p"] == 1.0 and "degenerate" in stats["fisher"]["note"]
+    assert stats["chi2_step"]["convex"]["p"] is None
+    assert stats["anova_successful"]["error"]
+    assert stats["failures"]["equilibrium_share"] == 1.0
+    assert "no Fisher test" in md and "100% were equilibria" in md
+    assert (tmp_path / "size_time.png").read_bytes()[:8] == PNG_MAGIC

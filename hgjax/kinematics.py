@@ -17,6 +17,8 @@ from mujoco import mjx
 from hgjax import scene
 
 IK_ITERATIONS = 8
+PITCH_WEIGHT = 0.02
+"""Metres per radian of distal pitch error, when IK also holds the fingertip's axis."""
 IK_DAMPING = 1e-3
 """λ of damped least squares (m): keeps the step finite near singular poses."""
 
@@ -60,12 +62,15 @@ def link_points(hand: Hand, q: jnp.ndarray) -> jnp.ndarray:
     return jnp.concatenate([d.xpos[hand.link_body], d.site_xpos[hand.tip_site][:, None]], axis=1)
 
 
-def ik(hand: Hand, q0: jnp.ndarray, targets: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
+def ik(hand: Hand, q0: jnp.ndarray, targets: jnp.ndarray, pitch=None) -> tuple[jnp.ndarray, jnp.ndarray]:
     """Joint angles that put each fingertip on its target.
 
     Args:
       q0: starting joint angles (nq,), rad (warm start: the current pose).
       targets: fingertip targets (k, 3), m.
+      pitch: optional (k,) target of each finger's distal flexion angle, MCP + PIP + DIP
+        (rad; pi/2 points the fingertip straight at the other finger). The finger's
+        redundant DoF then holds the fingertip's axis, as a poking finger does.
 
     Returns:
       q: (nq,) within the joint limits; err: (k,) remaining tip distance to target, m.
@@ -80,9 +85,16 @@ def ik(hand: Hand, q0: jnp.ndarray, targets: jnp.ndarray) -> tuple[jnp.ndarray, 
         for i in range(k):
             jacp, _ = mjx.jac(hand.model, d, tips[i], hand.link_body[i, 2])
             J = jacp[i * n : (i + 1) * n].T  # (3, n): this finger's dofs only
-            A = J @ J.T + IK_DAMPING**2 * jnp.eye(3, dtype=J.dtype)
-            dq.append(J.T @ jnp.linalg.solve(A, targets[i] - tips[i]))
-        q = jnp.clip(q + jnp.concatenate(dq).astype(q.dtype), hand.lower, hand.upper)
+            e = targets[i] - tips[i]
+            if pitch is not None:
+                row = jnp.array([[0.0, 1.0, 1.0, 1.0]], J.dtype)
+                J = jnp.concatenate([J, row * PITCH_WEIGHT])
+                e = jnp.append(e, PITCH_WEIGHT * (pitch[i] - jnp.sum(q[i * n + 1 : (i + 1) * n])))
+            A = J @ J.T + IK_DAMPING**2 * jnp.eye(J.shape[0], dtype=J.dtype)
+            dq.append(J.T @ jnp.linalg.solve(A, e.astype(J.dtype)))
+        # Limits in q's dtype: float64 limits would promote a float32 carry (x64 on).
+        lower, upper = hand.lower.astype(q.dtype), hand.upper.astype(q.dtype)
+        q = jnp.clip(q + jnp.concatenate(dq).astype(q.dtype), lower, upper)
         return q, None
 
     q, _ = jax.lax.scan(body, q0, None, length=IK_ITERATIONS)

@@ -3,7 +3,9 @@
 A probe moves a fingertip from its contact x with normal n: retract along n by the
 clearance, translate by the commanded Δx, approach back along −n up to `approach_max`.
 The touch is the first hit of that path with the object's true mesh (a translation
-that runs into the surface touches there). The touch then has to be reachable: IK of
+that runs into the surface touches there). A step past a convex edge finds nothing on
+the approach; the fingertip then wraps round the edge, moving back along −Δx from the
+bottom of its approach (up to |Δx| + clearance), and touches the face beyond. The touch then has to be reachable: IK of
 the finger puts the tip on it within `ik_tol`, and no link's centre line passes
 through the object. Anything else is a failed probe and the finger stays where it was.
 """
@@ -12,18 +14,14 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax
+
 import jax.numpy as jnp
 
 from hgjax import geometry, kinematics
 from hgjax.geometry import Triangles
 from hgjax.kinematics import Hand
 from hgjax.params import ControllerParams
-from hgjax.scene import CLOSE_DELTA, DOFS_PER_FINGER, OPEN_POSE
-
-CLOSE_SAMPLES = 48
-"""Points along the closing motion whose tip polyline is cast for the first touch."""
-
+from hgjax.scene import APPROACH_STAGES, DOFS_PER_FINGER, open_pose
 
 class Pose(NamedTuple):
     """Where the object is in the world."""
@@ -80,13 +78,25 @@ def probe(hand: Hand, tris: Triangles, pose: Pose, q, x, n, dx, move, params: Co
     """Probe with the fingers in `move` (k,) from contacts x, n (k, 3) by dx (k, 3)."""
     start = x + params.clearance * n
     t_dir, t_len = _unit(dx)
+    reach = jnp.full(x.shape[:1], params.approach_max, x.dtype)
     blocked = _cast(tris, pose, start, t_dir, t_len)
-    a = _cast(tris, pose, start + dx, -n, jnp.full(x.shape[:1], params.approach_max, x.dtype))
-    touched = move & (blocked.hit | a.hit)
-    x_new = jnp.where(blocked.hit[:, None], start + blocked.dist[:, None] * t_dir,
-                      start + dx - a.dist[:, None] * n)
-    n_new = jnp.where(blocked.hit[:, None], blocked.normal, a.normal)
-    path = params.clearance + jnp.where(blocked.hit, blocked.dist, t_len + a.dist)
+    a = _cast(tris, pose, start + dx, -n, reach)
+    low = start + dx - params.approach_max * n
+    wrap = _cast(tris, pose, low, -t_dir, t_len + params.clearance)
+    # First what the motion ran into, then the approach, then the wrap round an edge.
+    first_b = blocked.hit
+    first_a = ~first_b & a.hit
+    first_w = ~first_b & ~a.hit & wrap.hit
+    touched = move & (first_b | first_a | first_w)
+    x_new = jnp.where(
+        first_b[:, None],
+        start + blocked.dist[:, None] * t_dir,
+        jnp.where(first_a[:, None], start + dx - a.dist[:, None] * n, low - wrap.dist[:, None] * t_dir),
+    )
+    n_new = jnp.where(first_b[:, None], blocked.normal, jnp.where(first_a[:, None], a.normal, wrap.normal))
+    path = params.clearance + jnp.where(
+        first_b, blocked.dist, t_len + jnp.where(first_a, a.dist, params.approach_max + wrap.dist)
+    )
     ok, q_new = _reach(hand, tris, pose, q, jnp.where(touched[:, None], x_new, x), touched, params)
     return Touch(
         ok=ok,
@@ -99,38 +109,27 @@ def probe(hand: Hand, tris: Triangles, pose: Pose, q, x, n, dx, move, params: Co
 
 
 def first_touch(hand: Hand, tris: Triangles, pose: Pose, params: ControllerParams):
-    """Flex the open hand along its closing motion until each fingertip meets the object.
+    """Close the open hand until each fingertip meets the object.
+
+    Each fingertip moves in a straight line from its open position toward the other
+    finger (`scene.OPEN_TIP`); the touch is that line's first hit with the mesh. IK
+    follows the line in `APPROACH_STAGES` waypoints from the open pose.
 
     Returns a `Touch` (`ok` false for a finger that met nothing, or whose touch is out
-    of reach) and whether the open hand was already clear of the object.
+    of reach) and whether the open hand is clear of the object.
     """
-    k = hand.tip_site.shape[0]
     dtype = tris.v0.dtype
-    q0 = jnp.tile(jnp.asarray(OPEN_POSE, dtype), k)
-    ts = jnp.linspace(0.0, 1.0, CLOSE_SAMPLES, dtype=dtype)
-    qs = q0[None] + ts[:, None] * jnp.tile(jnp.asarray(CLOSE_DELTA, dtype), k)[None]  # (S, nq)
-    tips = jax.vmap(lambda q: kinematics.fingertips(hand, q))(qs)  # (S, k, 3)
-    a, b = tips[:-1], tips[1:]
-    direction, length = _unit(b - a)  # (S-1, k, 3), (S-1, k)
-    hits = _cast(tris, pose, a.reshape(-1, 3), direction.reshape(-1, 3), length.reshape(-1))
-    hit = hits.hit.reshape(length.shape)
-    seg = jnp.argmax(hit, axis=0)  # first segment that hits, per finger
-    fingers = jnp.arange(k)
-    met = hit[seg, fingers]
-    x = a[seg, fingers] + hits.dist.reshape(length.shape)[seg, fingers][:, None] * direction[seg, fingers]
-    n = hits.normal.reshape(length.shape + (3,))[seg, fingers]
-    # Warm-start IK from the sampled pose just before the touch, finger by finger.
-    q_start = _blend(qs, seg)
-    path = jnp.sum(jnp.where(jnp.arange(length.shape[0])[:, None] < seg[None], length, 0.0), axis=0)
-    path = path + hits.dist.reshape(length.shape)[seg, fingers]
-    clear = links_clear(hand, tris, pose, q0, params)
-    ok, q = _reach(hand, tris, pose, q_start, x, met, params)
-    touch = Touch(ok=ok, x=x, n=n, q=q, path=path, reach_failed=met & ~ok)
-    return touch, jnp.all(clear)
+    q0 = jnp.asarray(open_pose(), dtype)
+    start = kinematics.fingertips(hand, q0)  # (k, 3)
+    direction, length = _unit(start * jnp.array([-1.0, 0.0, 0.0], dtype))  # toward x = 0
+    hit = _cast(tris, pose, start, direction, length)
+    x = jnp.where(hit.hit[:, None], start + hit.dist[:, None] * direction, start)
+    q = q0
+    pitch = jnp.full(x.shape[:1], jnp.pi / 2, dtype)  # fingertip axis along the closing line
+    for j in range(1, APPROACH_STAGES + 1):
+        q, _ = kinematics.ik(hand, q, start + (j / APPROACH_STAGES) * (x - start), pitch)
+    ok, q = _reach(hand, tris, pose, q, x, hit.hit, params)
+    touch = Touch(ok=ok, x=x, n=hit.normal, q=q, path=hit.dist, reach_failed=hit.hit & ~ok)
+    return touch, jnp.all(links_clear(hand, tris, pose, q0, params))
 
 
-def _blend(qs, seg):
-    """Joint angles taking finger i's DoFs from sample seg[i] (nq,)."""
-    k = seg.shape[0]
-    per = qs.reshape(qs.shape[0], k, DOFS_PER_FINGER)
-    return per[seg, jnp.arange(k)].reshape(-1)

@@ -15,6 +15,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from hgjax import controller, machine
 from hgjax.geometry import Triangles, quat_to_mat
@@ -49,7 +50,7 @@ class TrialInputs(NamedTuple):
     pos: jnp.ndarray  # (3,) object position, m
     step_size: jnp.ndarray  # () m
     switching: jnp.ndarray  # () bool: switching controller, else convex-only
-    seed: jnp.ndarray  # () uint32: this trial's sensing-noise stream
+    seed: jnp.ndarray  # (2,) uint32: this trial's 64-bit seed, low word first (sensing noise)
 
 
 class Trial(NamedTuple):
@@ -86,6 +87,17 @@ def _sense(key, n, params: ControllerParams):
     return controller.unit_normals(noisy, params.eps)
 
 
+def noise_key(seed: jnp.ndarray) -> jnp.ndarray:
+    """The PRNG key of a trial's sensing noise from its seed words (2,) uint32."""
+    return jax.random.fold_in(jax.random.fold_in(jax.random.key(0), seed[0]), seed[1])
+
+
+def seed_words(seed) -> jnp.ndarray:
+    """A 64-bit integer seed (or an array of them) as uint32 words (..., 2), low first."""
+    seed = np.asarray(seed, np.int64).astype(np.uint64)
+    return np.stack([seed & np.uint64(0xFFFFFFFF), seed >> np.uint64(32)], axis=-1).astype(np.uint32)
+
+
 def _trial_params(params: ControllerParams, inputs: TrialInputs) -> ControllerParams:
     return params.replace(step_size=inputs.step_size, switching=inputs.switching)
 
@@ -113,7 +125,7 @@ def init(hand: Hand, tris: Triangles, inputs: TrialInputs, params: ControllerPar
     params = _trial_params(params, inputs)
     pose = _pose(inputs)
     touch, clear = first_touch(hand, tris, pose, params)
-    key, sub = jax.random.split(jax.random.fold_in(jax.random.key(0), inputs.seed))
+    key, sub = jax.random.split(noise_key(inputs.seed))
     n = _sense(sub, touch.n, params)
     k = touch.x.shape[0]
     fingers = machine.init(k, touch.x.dtype)

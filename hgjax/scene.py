@@ -28,17 +28,43 @@ DOFS_PER_FINGER = 4
 OBJECT_GROUP = 1
 """Geom group of the object, so `mj_ray` can be told to see it alone."""
 
-OPEN_POSE = np.deg2rad([0.0, -30.0, 20.0, 50.0])
-"""One finger's joint angles (abduction, MCP, PIP, DIP) in the open hand: knuckle bent
-back, fingertip curled in, so the tip starts wide of every object and closes level."""
-CLOSE_DELTA = np.deg2rad([0.0, 50.0, 15.0, 0.0])
-"""The closing motion is q(t) = OPEN_POSE + t·CLOSE_DELTA, t in [0, 1]: mostly MCP flexion;
-the tip crosses x = 30 mm near z = −9 mm and x = 12 mm near z = +5 mm."""
+OPEN_TIP = np.array([0.07, 0.0, 0.0045])
+"""Right fingertip in the open hand (m); the left one is its mirror image in x. The hand
+closes by moving each fingertip in a straight line from here toward the other, 4.5 mm
+above the object's rest position, its distal link held along the line (IK on the
+finger's redundant DoF), so the tip leads and meets the object before any link. That
+height and the held axis let both tips reach every study object at every orientation
+(checked on a 2.5° grid over −5…95°, also with the object ±1.5 mm higher or lower)."""
+APPROACH_STAGES = 4
+"""Waypoints of the staged IK that follows the closing line to the first touch."""
+_OPEN_GUESS = np.deg2rad([0.0, -20.0, 60.0, 60.0])
+
+
+@functools.cache
+def open_pose() -> np.ndarray:
+    """Joint angles (nq,) of the open hand: IK of `OPEN_TIP` for each finger (MuJoCo C)."""
+    m = hand_model()
+    d = mujoco.MjData(m)
+    info = hand_info(m)
+    q = np.tile(_OPEN_GUESS, len(FINGERS))
+    targets = np.array([OPEN_TIP * [1 - 2 * i, 1, 1] for i in range(len(FINGERS))])
+    jacp = np.zeros((3, m.nv))
+    for _ in range(50):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        for i in range(len(FINGERS)):
+            sl = slice(i * DOFS_PER_FINGER, (i + 1) * DOFS_PER_FINGER)
+            mujoco.mj_jac(m, d, jacp, None, d.site_xpos[info.tip_site[i]], info.distal_body[i])
+            J = jacp[:, sl]
+            q[sl] += J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(3), targets[i] - d.site_xpos[info.tip_site[i]])
+        q = np.clip(q, info.lower, info.upper)
+    return q
 
 
 @functools.cache
 def hand_model() -> mujoco.MjModel:
-    """The hand alone: 8 hinge DoFs, q = 0 is the open hand."""
+    """The hand alone: 8 hinge DoFs; q = 0 is straight fingers (see `open_pose`)."""
     return mujoco.MjModel.from_xml_path(str(HAND_XML))
 
 

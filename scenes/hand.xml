@@ -15,7 +15,7 @@ the open hand and the closing motion are hgjax.scene.OPEN_POSE and CLOSE_DELTA.
     <joint type="hinge" damping="0.05" armature="0.001"/>
     <geom type="capsule" rgba="0.85 0.7 0.6 1" contype="1" conaffinity="1"/>
     <default class="abduction"><joint axis="1 0 0" range="-20 20"/></default>
-    <default class="mcp"><joint range="-30 90"/></default>
+    <default class="mcp"><joint range="-45 90"/></default>
     <default class="pip"><joint range="0 100"/></default>
     <default class="dip"><joint range="0 80"/></default>
   </default>

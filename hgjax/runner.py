@@ -1,0 +1,271 @@
+"""Running a sweep: chunks of trials through one compiled rollout, saved as they finish.
+
+The run directory holds the sweep it was made from (`sweep.toml`), one parquet file per
+finished chunk (`chunks/`), and, once every trial is in, `trials.parquet`, `run.json`
+and the report. A rerun of the same command into the same directory runs only the
+trials that have no chunk yet; a different sweep is refused. Each trial's result
+depends on its own inputs alone, so chunking, batch size, device count and resumption
+change nothing in the table.
+
+Every object of a sweep is padded to the same triangle count and every chunk to the same
+batch size, so the whole sweep runs on one compiled program per process.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from functools import partial
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+from jax.sharding import Mesh, PartitionSpec
+
+from hgjax import __version__, kinematics, rollout
+from hgjax.errors import UserError
+from hgjax.params import ControllerParams
+from hgjax.scene import FINGERS, build_scene
+from hgjax.sweep import Sweep, expand
+
+TRIANGLE_BUCKET = 512
+"""Triangle counts are padded up to a multiple of this, so similar meshes share a program."""
+
+
+def base_params(sweep: Sweep) -> ControllerParams:
+    """The sweep's controller parameters; step size and controller come per trial."""
+    return ControllerParams(**sweep.controller, noise_rad=sweep.noise_rad)
+
+
+def trial_inputs(rows: pd.DataFrame, size: int, dtype=np.float32) -> rollout.TrialInputs:
+    """Per-trial inputs of `rows`, padded to `size` by repeating the first row."""
+    idx = np.concatenate([np.arange(len(rows)), np.zeros(size - len(rows), int)])
+    r = rows.iloc[idx]
+    return rollout.TrialInputs(
+        quat=jnp.asarray(r[["quat_w", "quat_x", "quat_y", "quat_z"]].to_numpy(), dtype),
+        pos=jnp.asarray(r[["pos_x", "pos_y", "pos_z"]].to_numpy(), dtype),
+        step_size=jnp.asarray(r["step_size_mm"].to_numpy() / 1000.0, dtype),
+        switching=jnp.asarray(r["controller"].to_numpy() == "switching"),
+        seed=jnp.asarray(rollout.seed_words(r["seed"].to_numpy())),
+    )
+
+
+def result_columns(res: rollout.Result, n: int) -> dict[str, np.ndarray]:
+    """The first n trials of a batched `Result` as trials.parquet columns."""
+    res = jax.tree.map(lambda a: np.asarray(a)[:n], res)
+    outcome = np.asarray(rollout.OUTCOMES)[res.outcome]
+    cols = {
+        "success": outcome == "done",
+        "outcome": outcome,
+        "time_s": res.time_s.astype(float),
+        "n_probes": res.n_probes.astype(int),
+        "recoveries": res.recoveries.astype(int),
+        "force_residual": res.force_residual.astype(float),
+        "moment_residual": res.moment_residual.astype(float),
+    }
+    for i, f in enumerate(FINGERS):
+        for j, axis in enumerate("xyz"):
+            cols[f"contact_{f}_{axis}"] = res.x[:, i, j].astype(float)
+            cols[f"normal_{f}_{axis}"] = res.n[:, i, j].astype(float)
+    return cols
+
+
+def batch_function(devices: list):
+    """The batched rollout, split over `devices` along the trial axis when there are several."""
+    if len(devices) == 1:
+        return jax.jit(rollout.batch)
+    mesh = Mesh(np.asarray(devices), ("trials",))
+    trials, whole = PartitionSpec("trials"), PartitionSpec()
+    sharded = jax.shard_map(
+        rollout.batch,
+        mesh=mesh,
+        in_specs=(whole, whole, trials, whole),
+        out_specs=trials,
+        check_vma=False,
+    )
+    return jax.jit(sharded)
+
+
+class Program:
+    """One compiled rollout for a triangle count and batch size (compile timed apart)."""
+
+    def __init__(self, devices, hand, tris, inputs, params):
+        t0 = time.perf_counter()
+        self.compiled = batch_function(devices).lower(hand, tris, inputs, params).compile()
+        self.compile_s = time.perf_counter() - t0
+
+    def __call__(self, hand, tris, inputs, params):
+        return jax.block_until_ready(self.compiled(hand, tris, inputs, params))
+
+
+def _atomic_write(path: Path, write) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    write(tmp)
+    os.replace(tmp, path)
+
+
+def claim(out: Path, sweep: Sweep) -> None:
+    """Make `out` the run directory of `sweep`, or check that it already is."""
+    if out.exists() and not out.is_dir():
+        raise UserError(f"{out}: --out must be a directory, and this is a file")
+    out.mkdir(parents=True, exist_ok=True)
+    saved = out / "sweep.toml"
+    if saved.exists():
+        if saved.read_text() != sweep.text:
+            raise UserError(
+                f"{out}: this directory holds a run of a different sweep ({saved}); "
+                "use another --out or remove it"
+            )
+    else:
+        _atomic_write(saved, lambda p: p.write_text(sweep.text))
+    (out / "chunks").mkdir(exist_ok=True)
+
+
+def finished_chunks(out: Path) -> pd.DataFrame:
+    files = sorted((out / "chunks").glob("*.parquet"))
+    if not files:
+        return pd.DataFrame()
+    return pd.concat([pd.read_parquet(f) for f in files], ignore_index=True)
+
+
+def _groups(todo: pd.DataFrame):
+    return todo.groupby(["object_spec", "scale"], sort=False)
+
+
+def run_sweep(
+    sweep: Sweep,
+    out: Path,
+    chunk_size: int | None = None,
+    progress: bool = True,
+    process: tuple[int, int] = (0, 1),
+    report: bool = True,
+) -> Path:
+    """Run every trial of `sweep` that `out` lacks, then write the table and report.
+
+    Args:
+      sweep: the loaded sweep.
+      out: the run directory (created, or continued).
+      chunk_size: trials per batch (default: the sweep's `[run] chunk_size`).
+      progress: show a progress bar over trials on stderr.
+      process: (index, count) of this process among several sharing the run
+        directory (multi-host); each runs every count-th chunk.
+      report: write summary, statistics, figures and report.md at the end.
+    """
+    from tqdm import tqdm
+
+    t_start = time.perf_counter()
+    out = Path(out)
+    claim(out, sweep)
+    trials = expand(sweep)
+    done = finished_chunks(out)
+    done_ids = set(done["trial_id"]) if len(done) else set()
+    todo = trials[~trials["trial_id"].isin(done_ids)]
+    devices = jax.local_devices()
+    print(f"devices: {len(devices)} ({devices[0].platform})", flush=True)
+
+    scenes = {key: build_scene(*key) for key, _ in _groups(trials)}
+    pad = max(len(s.mesh.faces) for s in scenes.values())
+    pad = -(-pad // TRIANGLE_BUCKET) * TRIANGLE_BUCKET
+    largest = max((len(g) for _, g in _groups(todo)), default=1)
+    size = min(chunk_size or sweep.chunk_size, largest)
+    size = -(-size // len(devices)) * len(devices)
+    hand = kinematics.make_hand()
+    params = base_params(sweep)
+    program = None
+    index, count = process
+    chunks = [
+        (key, g.iloc[i : i + size]) for key, g in _groups(todo) for i in range(0, len(g), size)
+    ]
+    mine = chunks[index::count]
+    with tqdm(total=sum(len(c) for _, c in mine), unit="trial", disable=not progress,
+              desc=f"{sweep.name}", dynamic_ncols=True) as bar:
+        for key, rows in mine:
+            tris = scenes[key].triangles(pad_to=pad)
+            inputs = trial_inputs(rows, size)
+            if program is None:
+                bar.set_postfix_str("compiling")
+                program = Program(devices, hand, tris, inputs, params)
+                bar.set_postfix_str(f"compiled in {program.compile_s:.1f} s")
+            res = program(hand, tris, inputs, params)
+            table = rows.assign(**result_columns(res, len(rows)))
+            first, last = int(rows["trial_id"].iloc[0]), int(rows["trial_id"].iloc[-1])
+            path = out / "chunks" / f"{first:07d}-{last:07d}.parquet"
+            _atomic_write(path, lambda p, t=table: t.to_parquet(p, index=False))
+            bar.update(len(rows))
+    if index != 0:
+        return out
+    table = _wait_for_all(out, trials, count)
+    _atomic_write(out / "trials.parquet", lambda p: table.to_parquet(p, index=False))
+    info = run_info(len(trials), len(todo), time.perf_counter() - t_start,
+                    program.compile_s if program else None, size, pad, devices)
+    _atomic_write(out / "run.json", lambda p: p.write_text(json.dumps(info, indent=2)))
+    if sweep.record:
+        write_records(out, sweep, trials, scenes, pad, hand, params)
+    if report:
+        from hgjax.report import write_report
+
+        write_report(out)
+    return out
+
+
+def _wait_for_all(out: Path, trials: pd.DataFrame, count: int, timeout_s: float = 3600.0):
+    """All trials' rows in trial order; with several processes, wait for the others' chunks."""
+    t0 = time.perf_counter()
+    while True:
+        done = finished_chunks(out)
+        if len(done) and set(done["trial_id"]) >= set(trials["trial_id"]):
+            break
+        if count == 1 or time.perf_counter() - t0 > timeout_s:
+            raise UserError(f"{out}: chunks are missing for some trials; rerun to finish them")
+        time.sleep(1.0)
+    done = done.drop_duplicates("trial_id").sort_values("trial_id", ignore_index=True)
+    return done[list(trials.columns) + [c for c in done.columns if c not in trials.columns]]
+
+
+def run_info(n_trials, n_run, wall_s, compile_s, batch, triangles, devices) -> dict:
+    import mujoco
+
+    return {
+        "trials": n_trials,
+        "trials_run_now": n_run,
+        "wall_s": round(wall_s, 3),
+        "compile_s": None if compile_s is None else round(compile_s, 3),
+        "batch": batch,
+        "triangles_padded": triangles,
+        "device": f"{len(devices)} x {devices[0].device_kind}",
+        "devices": len(devices),
+        "versions": {
+            "hgjax": __version__,
+            "jax": jax.__version__,
+            "mujoco": mujoco.__version__,
+            "python": platform.python_version(),
+        },
+    }
+
+
+def write_records(out, sweep, trials, scenes, pad, hand, params) -> None:
+    """Whole per-probe records of the first `sweep.record` trials of each experiment."""
+    probes = rollout.max_probes(params)
+    trace = jax.jit(partial(rollout.trace, probes=probes))
+    frames = []
+    for _, exp_rows in trials.groupby("experiment", sort=False):
+        for _, row in exp_rows.head(sweep.record).iterrows():
+            tris = scenes[(row["object_spec"], row["scale"])].triangles(pad_to=pad)
+            one = jax.tree.map(lambda a: a[0], trial_inputs(row.to_frame().T, 1))
+            _, rec = trace(hand, tris, one, params)
+            rec = jax.tree.map(np.asarray, rec)
+            last = int(np.argmax(rec.status != rollout.Status.RUNNING)) + 1
+            for i, f in enumerate(FINGERS):
+                frames.append(pd.DataFrame({
+                    "trial_id": row["trial_id"], "probe": np.arange(last), "finger": f,
+                    "x": rec.x[:last, i, 0], "y": rec.x[:last, i, 1], "z": rec.x[:last, i, 2],
+                    "nx": rec.n[:last, i, 0], "ny": rec.n[:last, i, 1], "nz": rec.n[:last, i, 2],
+                    "phase": rec.phase[:last, i], "force_residual": rec.force_residual[:last],
+                    "moment_residual": rec.moment_residual[:last], "t": rec.t[:last],
+                }))
+    table = pd.concat(frames, ignore_index=True)
+    _atomic_write(out / "records.parquet", lambda p: table.to_parquet(p, index=False))

@@ -1,0 +1,236 @@
+"""The serial reference: one trial after another in NumPy + MuJoCo C.
+
+What a researcher would write by hand around MuJoCo: the NumPy control law and state
+machine of `hgjax.reference`, `mj_kinematics`/`mj_comPos`/`mj_jac` for the fingers and
+`mj_ray` (with its `normal` output) against the object's mesh geom. It follows the same
+probe, recovery and time model as `hgjax.rollout`, step for step, so the batched JAX
+rollout can be checked against it and benchmarked beside it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import mujoco
+import numpy as np
+
+from hgjax import reference
+from hgjax.kinematics import IK_DAMPING, IK_ITERATIONS, PITCH_WEIGHT
+from hgjax.machine import Phase
+from hgjax.params import ControllerParams
+from hgjax.rollout import HISTORY, OUTCOMES, STUCK_FRACTION, noise_key, seed_words
+from hgjax.scene import APPROACH_STAGES, DOFS_PER_FINGER, OBJECT_GROUP, Scene, hand_info, open_pose
+
+_GROUPS = np.array([g == OBJECT_GROUP for g in range(6)], np.uint8)
+
+
+@dataclasses.dataclass
+class SerialResult:
+    outcome: str
+    time_s: float
+    n_probes: int
+    recoveries: int
+    force_residual: float
+    moment_residual: float
+    x: np.ndarray  # (k, 3)
+    n: np.ndarray  # (k, 3)
+    contacts: list  # per probe: (k, 3) contacts, first touch first
+
+
+class SerialHand:
+    """MuJoCo C kinematics, IK and ray casts for one scene."""
+
+    def __init__(self, scene: Scene):
+        self.m = scene.model
+        self.d = mujoco.MjData(self.m)
+        self.info = hand_info(self.m)
+        self.k = len(self.info.tip_site)
+        self._jacp = np.zeros((3, self.m.nv))
+        self._geom = np.zeros(1, np.int32)
+        self._normal = np.zeros(3)
+
+    def set_pose(self, quat, pos):
+        self.d.mocap_quat[0] = quat
+        self.d.mocap_pos[0] = pos
+        mujoco.mj_kinematics(self.m, self.d)
+
+    def _kin(self, q):
+        self.d.qpos[:] = q
+        mujoco.mj_kinematics(self.m, self.d)
+        mujoco.mj_comPos(self.m, self.d)
+
+    def fingertips(self, q) -> np.ndarray:
+        self._kin(q)
+        return self.d.site_xpos[self.info.tip_site].copy()
+
+    def link_points(self, q) -> np.ndarray:
+        self._kin(q)
+        pts = [np.vstack([self.d.xpos[self.info.link_body[i]], self.d.site_xpos[self.info.tip_site[i]]])
+               for i in range(self.k)]
+        return np.array(pts)
+
+    def ray(self, origin, direction, length):
+        """(hit, dist, normal) of the segment origin + t·direction, 0 < t <= length."""
+        if length <= 0 or np.dot(direction, direction) < 1e-20:
+            return False, length, np.zeros(3)
+        dist = mujoco.mj_ray(self.m, self.d, np.asarray(origin, float), np.asarray(direction, float),
+                             _GROUPS, 1, -1, self._geom, self._normal)
+        if dist < 0 or dist <= 1e-9 or dist > length:
+            return False, length, np.zeros(3)
+        return True, dist, self._normal.copy()
+
+    def ik(self, q0, targets, pitch=None):
+        q = np.array(q0, float)
+        n = DOFS_PER_FINGER
+        for _ in range(IK_ITERATIONS):
+            self._kin(q)
+            tips = self.d.site_xpos[self.info.tip_site].copy()
+            dq = np.zeros_like(q)
+            for i in range(self.k):
+                mujoco.mj_jac(self.m, self.d, self._jacp, None, tips[i], self.info.distal_body[i])
+                J = self._jacp[:, i * n : (i + 1) * n]
+                e = targets[i] - tips[i]
+                if pitch is not None:
+                    J = np.vstack([J, PITCH_WEIGHT * np.array([0.0, 1.0, 1.0, 1.0])])
+                    e = np.append(e, PITCH_WEIGHT * (pitch - q[i * n + 1 : (i + 1) * n].sum()))
+                A = J @ J.T + IK_DAMPING**2 * np.eye(len(J))
+                dq[i * n : (i + 1) * n] = J.T @ np.linalg.solve(A, e)
+            q = np.clip(q + dq, self.info.lower, self.info.upper)
+        err = np.linalg.norm(self.fingertips(q) - targets, axis=1)
+        return q, err
+
+    def links_clear(self, q, params: ControllerParams) -> np.ndarray:
+        pts = self.link_points(q)
+        clear = np.ones(self.k, bool)
+        for i in range(self.k):
+            for j in range(3):
+                seg = pts[i, j + 1] - pts[i, j]
+                length = np.linalg.norm(seg)
+                if j == 2:
+                    length = max(length - params.link_margin, 0.0)
+                if length > 1e-12 and self.ray(pts[i, j], seg / np.linalg.norm(seg), length)[0]:
+                    clear[i] = False
+        return clear
+
+    def reach(self, q, targets, want, params):
+        q_new, err = self.ik(q, targets)
+        ok = want & (err < params.ik_tol)
+        keep = np.repeat(ok, DOFS_PER_FINGER)
+        q_new = np.where(keep, q_new, q)
+        ok = ok & self.links_clear(q_new, params)
+        return ok, np.where(np.repeat(ok, DOFS_PER_FINGER), q_new, q)
+
+
+def _unit(v):
+    n = np.linalg.norm(v)
+    return (v / n if n > 1e-12 else np.zeros(3)), n
+
+
+def _sense(key, n, params: ControllerParams):
+    """The rollout's sensing noise, drawn from the same JAX stream (no noise: n itself)."""
+    if params.noise_rad == 0.0:
+        return np.array([reference._unit(v, params.eps) for v in n])
+    noise = np.asarray(jax.random.normal(key, n.shape, np.float32 if n.dtype == np.float32 else None))
+    return np.array([reference._unit(v, params.eps) for v in n + params.noise_rad * noise])
+
+
+def _elapsed(path, move, params):
+    return max([p / params.speed + params.dwell for p, m in zip(path, move) if m] + [0.0])
+
+
+def first_touch(hand: SerialHand, params: ControllerParams):
+    q0 = open_pose().copy()
+    start = hand.fingertips(q0)
+    x = start.copy()
+    n = np.zeros((hand.k, 3))
+    met = np.zeros(hand.k, bool)
+    path = np.zeros(hand.k)
+    for i in range(hand.k):
+        direction, length = _unit(start[i] * np.array([-1.0, 0.0, 0.0]))
+        met[i], path[i], n[i] = hand.ray(start[i], direction, length)
+        if met[i]:
+            x[i] = start[i] + path[i] * direction
+    q = q0
+    for j in range(1, APPROACH_STAGES + 1):
+        q, _ = hand.ik(q, start + (j / APPROACH_STAGES) * (x - start), np.pi / 2)
+    ok, q = hand.reach(q, x, met, params)
+    clear = bool(np.all(hand.links_clear(q0, params)))
+    return ok, x, n, q, path, clear
+
+
+def simulate(scene: Scene, quat, pos, step_size: float, switching: bool, seed: int,
+             params: ControllerParams, hand: SerialHand | None = None) -> SerialResult:
+    """One trial, exactly as `hgjax.rollout.simulate` runs it, in NumPy + MuJoCo C."""
+    params = params.replace(step_size=float(step_size), switching=bool(switching))
+    hand = hand or SerialHand(scene)
+    hand.set_pose(np.asarray(quat, float), np.asarray(pos, float))
+    k = hand.k
+    ok, x, n_true, q, path, clear = first_touch(hand, params)
+    key, sub = jax.random.split(noise_key(seed_words(seed)))
+    n = _sense(sub, n_true, params)
+    fingers = [reference.Finger() for _ in range(k)]
+    t = _elapsed(path, [True] * k, params)
+    contacts = [x.copy()]
+    history = [x.copy()] * HISTORY
+    probes = recoveries = 0
+    if not (clear and ok.all()):
+        status = "unreachable"
+    elif reference.is_done(x, n, params):
+        status = "done"
+    else:
+        status = "running"
+    while status == "running":
+        dx_law = reference.displacements(x, n, [f.concave for f in fingers], params)
+        dx = np.array([f.command(dx_law[i]) for i, f in enumerate(fingers)])
+        move = np.array([f.phase <= Phase.RECOVER for f in fingers])
+        touched = np.zeros(k, bool)
+        x_new, n_new, path = x.copy(), n.copy(), np.zeros(k)
+        for i in range(k):
+            if not move[i]:
+                continue
+            start = x[i] + params.clearance * n[i]
+            t_dir, t_len = _unit(dx[i])
+            b_hit, b_dist, b_normal = hand.ray(start, t_dir, t_len)
+            a_hit, a_dist, a_normal = hand.ray(start + dx[i], -n[i], params.approach_max)
+            low = start + dx[i] - params.approach_max * n[i]
+            w_hit, w_dist, w_normal = hand.ray(low, -t_dir, t_len + params.clearance)
+            touched[i] = b_hit or a_hit or w_hit
+            if b_hit:
+                x_new[i], n_new[i] = start + b_dist * t_dir, b_normal
+                path[i] = params.clearance + b_dist
+            elif a_hit:
+                x_new[i], n_new[i] = start + dx[i] - a_dist * n[i], a_normal
+                path[i] = params.clearance + t_len + a_dist
+            else:  # wrap round an edge (or nothing: w_dist is then the whole way back)
+                x_new[i], n_new[i] = low - w_dist * t_dir, w_normal
+                path[i] = params.clearance + t_len + params.approach_max + w_dist
+        target = np.where(touched[:, None], x_new, x)
+        ok, q = hand.reach(q, target, touched, params)
+        key, sub = jax.random.split(key)
+        sensed = _sense(sub, n_new, params)
+        n_next = np.where(ok[:, None], sensed, n)
+        x_next = np.where(ok[:, None], x_new, x)
+        for i, f in enumerate(fingers):
+            sigma = reference.curvature_signal(x[i], n[i], x_next[i], n_next[i])
+            if move[i]:
+                f.transition(bool(ok[i]), sigma, dx[i], params)
+        recoveries += int(np.sum(move & ~ok))
+        x, n = x_next, n_next
+        t += _elapsed(path, move, params)
+        probes += 1
+        history[(probes - 1) % HISTORY] = x.copy()
+        contacts.append(x.copy())
+        in_contact = all(f.phase in (Phase.CONVEX, Phase.CONCAVE) for f in fingers)
+        if in_contact and reference.is_done(x, n, params):
+            status = "done"
+        elif any(f.phase == Phase.TIMEOUT for f in fingers):
+            status = "lost_contact"
+        elif t >= params.t_max:
+            hist = np.array(history)
+            spread = np.max(np.linalg.norm(hist - hist.mean(axis=0), axis=-1))
+            status = "timeout_equilibrium" if spread < STUCK_FRACTION * step_size else "timeout_cycling"
+    assert status in OUTCOMES
+    f_n, m_n = reference.net_wrench(x, n)
+    return SerialResult(status, t, probes, recoveries, float(np.linalg.norm(f_n)),
+                        float(np.linalg.norm(m_n)), x, n, contacts)

@@ -1,0 +1,354 @@
+"""The per-finger state machine (SPEC §2): JAX against the NumPy `reference.Finger`,
+step for step, and the transitions one by one."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import assert_tree_close
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hgjax import machine, reference
+from hgjax.machine import RECOVERY_FACTORS, Event, Fingers, Phase
+from hgjax.params import ControllerParams
+
+SWITCHING = ControllerParams(switching=True)
+CONVEX_ONLY = ControllerParams(switching=False)
+K = 2
+
+COMMAND = jax.jit(machine.command)
+TRANSITION = jax.jit(machine.transition)  # `switching` is static: one compile per value
+FINISH = jax.jit(machine.finish)
+
+
+@jax.jit
+def TRANSITION_TRACED(fingers, event, switching):
+    """The controller chosen by data: `switching` is a traced bool."""
+    return machine.transition(fingers, event, SWITCHING.replace(switching=switching))
+
+
+# --------------------------------------------------------------------------------------
+# Helpers.
+
+
+def _fingers(phase, concave=False, attempt=0, pending=None) -> Fingers:
+    """A state of K fingers from per-finger values (scalars broadcast)."""
+    pending = np.zeros((K, 3)) if pending is None else np.asarray(pending, float)
+    return Fingers(
+        phase=jnp.asarray(np.broadcast_to(np.asarray(phase), (K,)), jnp.int32),
+        concave=jnp.asarray(np.broadcast_to(np.asarray(concave), (K,)), bool),
+        attempt=jnp.asarray(np.broadcast_to(np.asarray(attempt), (K,)), jnp.int32),
+        pending=jnp.asarray(np.broadcast_to(pending, (K, 3)), jnp.float64),
+    )
+
+
+def _event(touched, sigma=0.0, moved=None) -> Event:
+    moved = np.zeros((K, 3)) if moved is None else np.asarray(moved, float)
+    return Event(
+        touched=jnp.asarray(np.broadcast_to(np.asarray(touched), (K,)), bool),
+        sigma=jnp.asarray(np.broadcast_to(np.asarray(sigma, float), (K,))),
+        moved=jnp.asarray(np.broadcast_to(moved, (K, 3))),
+    )
+
+
+def _reference_state(fingers: list[reference.Finger]) -> Fingers:
+    return Fingers(
+        phase=np.array([int(f.phase) for f in fingers], np.int32),
+        concave=np.array([f.concave for f in fingers], bool),
+        attempt=np.array([f.attempt for f in fingers], np.int32),
+        pending=np.array([f.pending for f in fingers], float),
+    )
+
+
+def _reference_finish(fingers: list[reference.Finger], done: bool, timed_out: bool) -> None:
+    """SPEC §1 termination, read independently: a trial-level end moves every finger
+    still searching (law phases and RECOVER) to DONE, else to TIMEOUT; ends stay."""
+    for f in fingers:
+        if f.phase in (Phase.CONVEX, Phase.CONCAVE, Phase.RECOVER):
+            if done:
+                f.phase = Phase.DONE
+            elif timed_out:
+                f.phase = Phase.TIMEOUT
+
+
+def _assert_state(got: Fingers, expected: Fingers, name: str) -> None:
+    assert got.phase.dtype == jnp.int32 and got.attempt.dtype == jnp.int32, name
+    assert got.concave.dtype == jnp.bool_, name
+    assert_tree_close(got, expected, name)  # exact: no arithmetic but ×0.5, ×0.25, ×0
+
+
+# --------------------------------------------------------------------------------------
+# Random event sequences.
+
+_EDGES = [
+    v
+    for a in (SWITCHING.a1, SWITCHING.a2)
+    for v in (a, -a, np.nextafter(a, 1), -np.nextafter(a, 1))
+]
+SIGMAS = st.one_of(
+    st.sampled_from([0.0, *_EDGES]),
+    st.floats(-1e-3, 1e-3, allow_nan=False, allow_subnormal=False),
+)
+# Zero or at least 1e-9 in size: ×0.25 of a tiny float would be a subnormal, which XLA
+# on CPU flushes to zero.
+COMPONENT = st.one_of(st.just(0.0), st.floats(1e-9, 0.01), st.floats(-0.01, -1e-9))
+
+
+@st.composite
+def episodes(draw):
+    """1–30 steps of (dx_law, touched, σ, end) for K fingers.
+
+    Each episode has its own touch rate, so that long runs of failed probes (the whole
+    recovery ladder into TIMEOUT) and long runs of touches both occur. `end` is the
+    trial-level outcome after the step: rare, as in a rollout.
+    """
+    touch_rate = draw(st.sampled_from([2, 5, 8, 10]))  # out of 10
+    steps = []
+    for _ in range(draw(st.integers(1, 30))):
+        dx_law = np.array([[draw(COMPONENT) for _ in range(3)] for _ in range(K)])
+        touched = np.array([draw(st.integers(0, 9)) < touch_rate for _ in range(K)])
+        sigma = np.array([draw(SIGMAS) for _ in range(K)])
+        end = draw(st.sampled_from(["none"] * 12 + ["done", "timeout", "both"]))
+        steps.append((dx_law, touched, sigma, end))
+    return steps
+
+
+def _run_both(steps, params, transition=TRANSITION, switching_arg=None):
+    """Step the JAX machine and reference fingers together, comparing after each call.
+
+    Returns the phases seen by the JAX machine, (steps, K).
+    """
+    fingers = machine.init(K, jnp.float64)
+    refs = [reference.Finger() for _ in range(K)]
+    _assert_state(fingers, _reference_state(refs), "init")
+    phases = []
+    for t, (dx_law, touched, sigma, end) in enumerate(steps):
+        cmd = COMMAND(fingers, dx_law)
+        ref_cmd = np.array([f.command(dx_law[i]) for i, f in enumerate(refs)])
+        assert_tree_close(cmd, ref_cmd, f"step {t}: command")
+        event = Event(touched=touched, sigma=sigma, moved=cmd)
+        if switching_arg is None:
+            fingers = transition(fingers, event, params)
+        else:
+            fingers = transition(fingers, event, switching_arg)
+        for i, f in enumerate(refs):
+            f.transition(bool(touched[i]), float(sigma[i]), ref_cmd[i], params)
+        _assert_state(fingers, _reference_state(refs), f"step {t}: transition")
+        done, timed_out = end in ("done", "both"), end in ("timeout", "both")
+        fingers = FINISH(fingers, jnp.asarray(done), jnp.asarray(timed_out))
+        _reference_finish(refs, done, timed_out)
+        _assert_state(fingers, _reference_state(refs), f"step {t}: finish({end})")
+        phases.append(np.asarray(fingers.phase))
+    return np.array(phases)
+
+
+@pytest.mark.parametrize("params", [SWITCHING, CONVEX_ONLY], ids=["switching", "convex"])
+@settings(max_examples=80, deadline=None)
+@given(steps=episodes())
+def test_machine_matches_reference(params, steps):
+    phases = _run_both(steps, params)
+    if not params.switching:
+        assert not np.any(phases == Phase.CONCAVE)
+
+
+@settings(max_examples=40, deadline=None)
+@given(steps=episodes(), switching=st.booleans())
+def test_traced_switching_matches_python_bool(steps, switching):
+    """`switching` as a traced bool under jit behaves as the Python bool does."""
+    params = SWITCHING.replace(switching=switching)
+    _run_both(steps, params, TRANSITION_TRACED, jnp.asarray(switching))
+
+
+# --------------------------------------------------------------------------------------
+# Transitions one by one.
+
+MOVE = np.array([[0.004, 0.0, 0.0], [0.0, -0.003, 0.002]])
+
+
+@pytest.mark.parametrize("concave", [False, True])
+@pytest.mark.parametrize("sigma", [0.0, -1e-3, 1e-3])
+def test_failed_probe_enters_recover_with_the_move_pending(concave, sigma):
+    phase = Phase.CONCAVE if concave else Phase.CONVEX
+    f = TRANSITION(_fingers(phase, concave), _event(False, sigma, MOVE), SWITCHING)
+    np.testing.assert_array_equal(f.phase, Phase.RECOVER)
+    np.testing.assert_array_equal(f.concave, concave)  # the failed touch teaches nothing
+    np.testing.assert_array_equal(f.attempt, 0)
+    np.testing.assert_array_equal(f.pending, MOVE)
+
+
+def test_recovery_ladder_half_quarter_zero_then_timeout():
+    f = TRANSITION(_fingers(Phase.CONVEX), _event(False, 0.0, MOVE), SWITCHING)
+    law = np.full((K, 3), 9.0)  # ignored in RECOVER
+    for a, factor in enumerate(RECOVERY_FACTORS):
+        np.testing.assert_array_equal(f.phase, Phase.RECOVER)
+        np.testing.assert_array_equal(f.attempt, a)
+        cmd = COMMAND(f, law)
+        np.testing.assert_array_equal(cmd, factor * MOVE, err_msg=f"attempt {a}")
+        f = TRANSITION(f, _event(False, 0.0, cmd), SWITCHING)
+        np.testing.assert_array_equal(f.pending, MOVE, err_msg="the failed move is kept")
+    assert RECOVERY_FACTORS == (0.5, 0.25, 0.0)
+    np.testing.assert_array_equal(f.phase, Phase.TIMEOUT)
+    np.testing.assert_array_equal(COMMAND(f, law), 0.0)
+
+
+@pytest.mark.parametrize("attempt", range(len(RECOVERY_FACTORS)))
+@pytest.mark.parametrize(
+    "concave, sigma, phase",
+    [
+        (False, 0.0, Phase.CONVEX),
+        (True, 0.0, Phase.CONCAVE),  # back to the law it was using
+        (True, -1e-3, Phase.CONVEX),  # the regained touch updates the belief
+        (False, 1e-3, Phase.CONCAVE),
+    ],
+)
+def test_recover_touch_returns_to_the_law_of_its_belief(attempt, concave, sigma, phase):
+    start = _fingers(Phase.RECOVER, concave, attempt, MOVE)
+    f = TRANSITION(start, _event(True, sigma, 0.5 * MOVE), SWITCHING)
+    np.testing.assert_array_equal(f.phase, phase)
+    np.testing.assert_array_equal(f.concave, phase == Phase.CONCAVE)
+    np.testing.assert_array_equal(f.attempt, 0)
+    np.testing.assert_array_equal(f.pending, 0.0)
+
+
+@pytest.mark.parametrize("phase", [Phase.DONE, Phase.TIMEOUT])
+@pytest.mark.parametrize("touched", [False, True])
+@pytest.mark.parametrize("params", [SWITCHING, CONVEX_ONLY], ids=["switching", "convex"])
+def test_terminal_phases_stay(phase, touched, params):
+    start = _fingers(phase, [False, True], [0, 3], MOVE)
+    for sigma in (0.0, -1e-3, 1e-3):
+        f = TRANSITION(start, _event(touched, sigma, MOVE * 2), params)
+        assert_tree_close(f, start, f"{phase.name} σ={sigma}")
+        np.testing.assert_array_equal(COMMAND(f, MOVE), 0.0)
+        for done, timed_out in ((True, False), (False, True), (True, True)):
+            ended = FINISH(f, jnp.asarray(done), jnp.asarray(timed_out))
+            assert_tree_close(ended, start, f"{phase.name} finish")
+
+
+@pytest.mark.parametrize("phase", [Phase.CONVEX, Phase.CONCAVE, Phase.RECOVER])
+def test_finish_ends_every_searching_finger(phase):
+    start = _fingers(phase, phase == Phase.CONCAVE, 0, MOVE)
+    for done, timed_out, end in (
+        (True, False, Phase.DONE),
+        (False, True, Phase.TIMEOUT),
+        (True, True, Phase.DONE),  # the done test passed on the last step: a success
+        (False, False, phase),
+    ):
+        f = FINISH(start, jnp.asarray(done), jnp.asarray(timed_out))
+        np.testing.assert_array_equal(f.phase, end)
+        assert_tree_close(f._replace(phase=start.phase), start, "finish touches only phase")
+
+
+def test_law_command_passes_the_law_through():
+    dx = np.array([[1e-3, 2e-3, 3e-3], [-1e-3, 0.0, 5e-4]])
+    for phase in (Phase.CONVEX, Phase.CONCAVE):
+        np.testing.assert_array_equal(COMMAND(_fingers(phase, pending=MOVE), dx), dx)
+    mixed = _fingers([Phase.CONVEX, Phase.DONE], pending=MOVE)
+    np.testing.assert_array_equal(COMMAND(mixed, dx), [dx[0], [0.0, 0.0, 0.0]])
+
+
+@settings(max_examples=60, deadline=None)
+@given(steps=episodes())
+def test_convex_only_never_believes_concave(steps):
+    """With `switching` False no σ, however large, makes a finger CONCAVE."""
+    f = machine.init(K, jnp.float64)
+    for dx_law, touched, _, _ in steps:
+        sigma = np.full(K, 1.0)  # far above a2
+        f = TRANSITION(f, Event(touched, sigma, COMMAND(f, dx_law)), CONVEX_ONLY)
+        assert not np.any(np.asarray(f.phase) == Phase.CONCAVE)
+        assert not np.any(np.asarray(f.concave))
+
+
+def test_switching_believes_concave_above_a2_only():
+    f = machine.init(K, jnp.float64)
+    a2 = SWITCHING.a2
+    f = TRANSITION(f, _event(True, [a2, np.nextafter(a2, 1)]), SWITCHING)
+    np.testing.assert_array_equal(f.phase, [Phase.CONVEX, Phase.CONCAVE])
+    a1 = SWITCHING.a1
+    f = TRANSITION(f, _event(True, [-np.nextafter(a1, 1), -a1]), SWITCHING)
+    np.testing.assert_array_equal(f.phase, [Phase.CONVEX, Phase.CONCAVE])
+
+
+@pytest.mark.parametrize("switching", [True, False])
+def test_traced_switching_under_jit_and_vmap(switching):
+    """A traced bool, jitted or batched as data next to the other controller, gives the
+    transition the Python bool gives."""
+    start = _fingers([Phase.CONVEX, Phase.CONCAVE], [False, True])
+    ev = _event(True, [1e-3, -1e-3])
+    expected = TRANSITION(start, ev, SWITCHING.replace(switching=switching))
+    got = TRANSITION_TRACED(start, ev, jnp.asarray(switching))
+    assert_tree_close(got, expected, f"traced switching={switching}")
+
+    mixed = jax.jit(jax.vmap(TRANSITION_TRACED, in_axes=(None, None, 0)))
+    batch = mixed(start, ev, jnp.array([switching, not switching]))
+    assert_tree_close(jax.tree.map(lambda a: a[0], batch), expected, "vmapped switching")
+    other = TRANSITION(start, ev, SWITCHING.replace(switching=not switching))
+    assert_tree_close(jax.tree.map(lambda a: a[1], batch), other, "vmapped other")
+
+
+def test_init():
+    f = machine.init(3, jnp.float32)
+    np.testing.assert_array_equal(f.phase, Phase.CONVEX)
+    np.testing.assert_array_equal(f.concave, False)
+    np.testing.assert_array_equal(f.attempt, 0)
+    assert f.pending.shape == (3, 3) and f.pending.dtype == jnp.float32
+
+
+# --------------------------------------------------------------------------------------
+# No re-tracing.
+
+
+def _random_batch(rng, batch):
+    fingers = Fingers(
+        phase=jnp.asarray(rng.integers(0, 5, (batch, K)), jnp.int32),
+        concave=jnp.asarray(rng.random((batch, K)) < 0.5),
+        attempt=jnp.asarray(rng.integers(0, 3, (batch, K)), jnp.int32),
+        pending=jnp.asarray(rng.normal(size=(batch, K, 3)) * 1e-3),
+    )
+    event = Event(
+        touched=jnp.asarray(rng.random((batch, K)) < 0.5),
+        sigma=jnp.asarray(rng.normal(size=(batch, K)) * 1e-4),
+        moved=jnp.asarray(rng.normal(size=(batch, K, 3)) * 1e-3),
+    )
+    return fingers, event
+
+
+def test_jitted_transition_compiles_once():
+    traces = []
+
+    def per_trial(fingers, event, params):
+        traces.append(None)
+        return machine.transition(fingers, event, params)
+
+    jitted = jax.jit(per_trial)
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        fingers, event = jax.tree.map(lambda a: a[0], _random_batch(rng, 1))
+        params = SWITCHING.replace(
+            a1=float(rng.uniform(1e-6, 1e-4)), a2=float(rng.uniform(1e-6, 1e-4))
+        )
+        jax.block_until_ready(jitted(fingers, event, params))
+    assert len(traces) == 1
+    assert jitted._cache_size() == 1
+
+
+def test_jitted_vmapped_transition_traces_once_per_batch_size():
+    traces = []
+
+    def per_trial(fingers, event):
+        traces.append(None)
+        return machine.transition(fingers, event, SWITCHING)
+
+    batched = jax.jit(jax.vmap(per_trial))
+    rng = np.random.default_rng(1)
+    sizes = (1, 4, 7)
+    for size in sizes:
+        jax.block_until_ready(batched(*_random_batch(rng, size)))
+    assert len(traces) == len(sizes)
+    for _ in range(2):
+        for size in sizes:
+            jax.block_until_ready(batched(*_random_batch(rng, size)))
+    assert len(traces) == len(sizes)
+    assert batched._cache_size() == len(sizes)

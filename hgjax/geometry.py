@@ -76,7 +76,9 @@ def cast(tris: Triangles, origin: jnp.ndarray, direction: jnp.ndarray, length: j
     qx, qy, qz = sy * az - sz * ay, sz * ax - sx * az, sx * ay - sy * ax  # s × e1
     v = (dx * qx + dy * qy + dz * qz) * inv
     t = (bx * qx + by * qy + bz * qz) * inv
-    tol = 1e-7 if t.dtype == jnp.float32 else 1e-12
+    # Barycentric slack: a ray through an edge must hit one of its two triangles even
+    # after rounding (float32 rounding of u, v is ~1e-7 relative to the edge length).
+    tol = 1e-5 if t.dtype == jnp.float32 else 1e-9
     valid = ok & (u >= -tol) & (v >= -tol) & (u + v <= 1 + tol) & (t > 1e-9) & (t <= length[:, None])
     t = jnp.where(valid, t, jnp.inf)
     # min, then the first index attaining it: XLA:CPU miscompiled a fused argmin here.

@@ -8,11 +8,15 @@ target left farther than `ik_tol` is out of reach.
 
 from __future__ import annotations
 
+import contextlib
+import io
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-from mujoco import mjx
+
+with contextlib.redirect_stdout(io.StringIO()):  # MJX prints a line per missing optional backend
+    from mujoco import mjx
 
 from hgjax import scene
 

@@ -4,8 +4,9 @@ A probe moves a fingertip from its contact x with normal n: retract along n by t
 clearance, translate by the commanded Δx, approach back along −n up to `approach_max`.
 The touch is the first hit of that path with the object's true mesh (a translation
 that runs into the surface touches there). A step past a convex edge finds nothing on
-the approach; the fingertip then wraps round the edge, moving back along −Δx from the
-bottom of its approach (up to |Δx| + clearance), and touches the face beyond. The touch then has to be reachable: IK of
+the approach; the fingertip then wraps round the edge: from |Δx| + clearance below
+where the approach began it moves back along −Δx (up to |Δx| + clearance) and touches
+the face beyond. The touch then has to be reachable: IK of
 the finger puts the tip on it within `ik_tol`, and no link's centre line passes
 through the object. Anything else is a failed probe and the finger stays where it was.
 """
@@ -14,7 +15,6 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-
 import jax.numpy as jnp
 
 from hgjax import geometry, kinematics
@@ -22,6 +22,7 @@ from hgjax.geometry import Triangles
 from hgjax.kinematics import Hand
 from hgjax.params import ControllerParams
 from hgjax.scene import APPROACH_STAGES, DOFS_PER_FINGER, open_pose
+
 
 class Pose(NamedTuple):
     """Where the object is in the world."""
@@ -81,7 +82,8 @@ def probe(hand: Hand, tris: Triangles, pose: Pose, q, x, n, dx, move, params: Co
     reach = jnp.full(x.shape[:1], params.approach_max, x.dtype)
     blocked = _cast(tris, pose, start, t_dir, t_len)
     a = _cast(tris, pose, start + dx, -n, reach)
-    low = start + dx - params.approach_max * n
+    depth = params.clearance + t_len  # a step past an edge ends about this far beyond it
+    low = start + dx - depth[:, None] * n
     wrap = _cast(tris, pose, low, -t_dir, t_len + params.clearance)
     # First what the motion ran into, then the approach, then the wrap round an edge.
     first_b = blocked.hit
@@ -94,9 +96,9 @@ def probe(hand: Hand, tris: Triangles, pose: Pose, q, x, n, dx, move, params: Co
         jnp.where(first_a[:, None], start + dx - a.dist[:, None] * n, low - wrap.dist[:, None] * t_dir),
     )
     n_new = jnp.where(first_b[:, None], blocked.normal, jnp.where(first_a[:, None], a.normal, wrap.normal))
-    path = params.clearance + jnp.where(
-        first_b, blocked.dist, t_len + jnp.where(first_a, a.dist, params.approach_max + wrap.dist)
-    )
+    # A missed approach goes the whole way down and back up to the wrap's depth.
+    missed = 2 * params.approach_max - depth + wrap.dist
+    path = params.clearance + jnp.where(first_b, blocked.dist, t_len + jnp.where(first_a, a.dist, missed))
     ok, q_new = _reach(hand, tris, pose, q, jnp.where(touched[:, None], x_new, x), touched, params)
     return Touch(
         ok=ok,

@@ -36,6 +36,14 @@ TRIANGLE_BUCKET = 512
 """Triangle counts are padded up to a multiple of this, so similar meshes share a program."""
 
 
+def enable_compilation_cache() -> None:
+    """Keep compiled programs on disk (`$HGJAX_CACHE/xla`): a rerun or a resumed run of
+    the same shapes loads its program instead of compiling it again."""
+    root = Path(os.environ.get("HGJAX_CACHE", Path.home() / ".cache" / "hgjax"))
+    jax.config.update("jax_compilation_cache_dir", str(root / "xla"))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
 def base_params(sweep: Sweep) -> ControllerParams:
     """The sweep's controller parameters; step size and controller come per trial."""
     return ControllerParams(**sweep.controller, noise_rad=sweep.noise_rad)
@@ -158,6 +166,7 @@ def run_sweep(
     from tqdm import tqdm
 
     t_start = time.perf_counter()
+    enable_compilation_cache()
     out = Path(out)
     claim(out, sweep)
     trials = expand(sweep)

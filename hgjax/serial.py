@@ -193,7 +193,8 @@ def simulate(scene: Scene, quat, pos, step_size: float, switching: bool, seed: i
             t_dir, t_len = _unit(dx[i])
             b_hit, b_dist, b_normal = hand.ray(start, t_dir, t_len)
             a_hit, a_dist, a_normal = hand.ray(start + dx[i], -n[i], params.approach_max)
-            low = start + dx[i] - params.approach_max * n[i]
+            depth = params.clearance + t_len
+            low = start + dx[i] - depth * n[i]
             w_hit, w_dist, w_normal = hand.ray(low, -t_dir, t_len + params.clearance)
             touched[i] = b_hit or a_hit or w_hit
             if b_hit:
@@ -204,7 +205,7 @@ def simulate(scene: Scene, quat, pos, step_size: float, switching: bool, seed: i
                 path[i] = params.clearance + t_len + a_dist
             else:  # wrap round an edge (or nothing: w_dist is then the whole way back)
                 x_new[i], n_new[i] = low - w_dist * t_dir, w_normal
-                path[i] = params.clearance + t_len + params.approach_max + w_dist
+                path[i] = params.clearance + t_len + 2 * params.approach_max - depth + w_dist
         target = np.where(touched[:, None], x_new, x)
         ok, q = hand.reach(q, target, touched, params)
         key, sub = jax.random.split(key)

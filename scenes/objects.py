@@ -23,7 +23,7 @@ from hgjax.errors import UserError
 
 OBJECT_NAMES = ("sphere", "cube", "concave_cube", "capped_cylinder")
 # Bump when any builder's geometry changes, so stale cache entries are never read.
-BUILDER_VERSION = 1
+BUILDER_VERSION = 3
 MESH_SUFFIXES = (".stl", ".obj", ".ply")
 # The object must fit between the fingers and still be big enough to touch (metres).
 MIN_EXTENT = 0.005

@@ -1,0 +1,169 @@
+"""The `hgjax` command: scene, run, report, bench.
+
+Bad input of any kind ends in one line on stderr (`hgjax: ...`) and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+from pathlib import Path
+
+from hgjax.errors import UserError
+
+
+def _quiet_imports() -> None:
+    # MJX logs a line per optional backend it cannot import (warp); users need none of them.
+    logging.getLogger().setLevel(logging.ERROR)
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2, like every other refusal
+        raise UserError(f"{self.prog}: {message}")
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not value > 0 or value != value or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {text}")
+    return value
+
+
+def cmd_scene(args) -> int:
+    from hgjax.scene import build_scene
+    from scenes.objects import summary
+
+    scene = build_scene(args.object, args.scale)
+    info = summary(scene.mesh)
+    if args.json:
+        print(json.dumps(info))
+        return 0
+    lo, hi = info["bbox_min"], info["bbox_max"]
+    size = " x ".join(f"{(b - a) * 1000:.1f}" for a, b in zip(lo, hi))
+    print(f"object      {scene.label} (scale {scene.scale:g})")
+    print(f"triangles   {info['triangles']}")
+    print(f"watertight  {info['watertight']}  bodies {info['bodies']}")
+    print(f"volume      {info['volume'] * 1e6:.3f} cm^3")
+    print(f"hull volume {info['hull_volume'] * 1e6:.3f} cm^3 (ratio {info['volume'] / info['hull_volume']:.3f})")
+    print(f"bounding box {size} mm")
+    print(f"model       {scene.model.nq} hand DoFs, {scene.model.nmesh} mesh, compiled in MuJoCo")
+    return 0
+
+
+def cmd_run(args) -> int:
+    from hgjax.sweep import load_sweep, plan
+
+    sweep = load_sweep(args.sweep)
+    if args.plan:
+        p = plan(sweep)
+        if args.json:
+            print(json.dumps(p))
+        else:
+            for e in p["experiments"]:
+                print(f"{e['experiment']:>14}  {e['trials']:>6} trials  {', '.join(e['objects'])}")
+            print(f"{'total':>14}  {p['trials']:>6} trials")
+        return 0
+    if args.out is None:
+        raise UserError("run: --out DIR is required (or --plan to print the plan)")
+    if args.distributed:
+        import jax
+
+        jax.distributed.initialize(
+            coordinator_address=args.coordinator, num_processes=args.num_processes,
+            process_id=args.process_id,
+        )
+        process = (jax.process_index(), jax.process_count())
+    else:
+        process = (0, 1)
+    from hgjax.runner import run_sweep
+
+    out = run_sweep(sweep, Path(args.out), chunk_size=args.chunk_size,
+                    progress=not args.no_progress, process=process)
+    if process[0] == 0:
+        print(f"wrote {out / 'trials.parquet'} and {out / 'report.md'}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from hgjax.report import write_report
+
+    print(f"wrote {write_report(Path(args.dir))}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from hgjax.bench import main as bench_main
+
+    return bench_main(args)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="hgjax", description="Batched haptic grasp search in MuJoCo-MJX.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    s = sub.add_parser("scene", help="build a scene and summarise its object")
+    s.add_argument("object", help="sphere | cube | concave_cube | capped_cylinder | a mesh file")
+    s.add_argument("--scale", type=_positive, default=1.0, help="size factor (default 1)")
+    s.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    s.set_defaults(func=cmd_scene)
+
+    r = sub.add_parser("run", help="run a sweep into a run directory")
+    r.add_argument("sweep", help="the sweep file (TOML), e.g. sweeps/quick.toml")
+    r.add_argument("--out", help="run directory (created; a rerun continues it)")
+    r.add_argument("--plan", action="store_true", help="print the experiments and trial counts")
+    r.add_argument("--json", action="store_true", help="with --plan: as JSON")
+    r.add_argument("--chunk-size", type=_positive_int, help="trials per batch")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--distributed", action="store_true",
+                   help="multi-host: jax.distributed.initialize, each process runs a share")
+    r.add_argument("--coordinator", help="with --distributed: host:port of process 0")
+    r.add_argument("--num-processes", type=_positive_int)
+    r.add_argument("--process-id", type=int)
+    r.set_defaults(func=cmd_run)
+
+    rep = sub.add_parser("report", help="rebuild summary, statistics, figures and report.md")
+    rep.add_argument("dir", help="a run directory holding trials.parquet")
+    rep.set_defaults(func=cmd_report)
+
+    b = sub.add_parser("bench", help="hgjax against the serial and all-cores CPU references")
+    b.add_argument("--quick", action="store_true", help="a CPU-sized subset (a couple of minutes)")
+    b.add_argument("--trials", type=_positive_int, help="trials of the concave-cube experiment")
+    b.add_argument("--scaling", action="store_true", help="also trials/s against batch size and triangles")
+    b.add_argument("--json", help="also write the results to this JSON file")
+    b.set_defaults(func=cmd_bench)
+    return p
+
+
+def main(argv=None) -> int:
+    _quiet_imports()
+    try:
+        args = parser().parse_args(argv)
+        return args.func(args)
+    except UserError as e:
+        print(f"hgjax: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("hgjax: interrupted; finished chunks are kept, rerun the same command to continue",
+              file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,132 @@
+"""Running sweeps: chunking changes nothing, a killed run resumes to the same table,
+a run directory refuses another sweep, the report is built from a real run."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import pandas as pd
+import pytest
+
+from hgjax.errors import UserError
+from hgjax.report import write_report
+from hgjax.runner import run_sweep
+from hgjax.sweep import parse_sweep
+
+TINY = """
+name = "tiny"
+seed = 7
+[defaults]
+trials = 2
+controllers = ["convex", "switching"]
+step_sizes_mm = [3, 6]
+[[experiment]]
+id = "sphere"
+objects = ["sphere"]
+orientations_deg = []
+[[experiment]]
+id = "concave_cube"
+objects = ["concave_cube"]
+orientations_deg = [15]
+"""
+
+
+@pytest.fixture(scope="module", autouse=True)
+def float32_and_cache(tmp_path_factory):
+    """The runner's float32 programs, compiled once into a cache the subprocesses share."""
+    cache = tmp_path_factory.mktemp("cache")
+    old = os.environ.get("HGJAX_CACHE")
+    os.environ["HGJAX_CACHE"] = str(cache)
+    with jax.enable_x64(False):
+        yield cache
+    if old is None:
+        del os.environ["HGJAX_CACHE"]
+    else:
+        os.environ["HGJAX_CACHE"] = old
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    sweep = parse_sweep(TINY, "tiny.toml")
+    root = tmp_path_factory.mktemp("runs")
+    a = run_sweep(sweep, root / "chunk3", chunk_size=3, progress=False, report=False)
+    b = run_sweep(sweep, root / "chunk8", chunk_size=8, progress=False, report=False)
+    return sweep, a, b
+
+
+def test_chunk_size_changes_no_trial(runs):
+    _, a, b = runs
+    ta, tb = pd.read_parquet(a / "trials.parquet"), pd.read_parquet(b / "trials.parquet")
+    assert len(ta) == 16
+    pd.testing.assert_frame_equal(ta, tb)
+    assert ta["outcome"].notna().all() and ta[["time_s", "force_residual"]].notna().all().all()
+
+
+def test_rerun_of_a_finished_run_changes_nothing(runs):
+    sweep, a, _ = runs
+    before = pd.read_parquet(a / "trials.parquet")
+    run_sweep(sweep, a, chunk_size=5, progress=False, report=False)
+    pd.testing.assert_frame_equal(before, pd.read_parquet(a / "trials.parquet"))
+
+
+def test_a_run_directory_refuses_another_sweep(runs):
+    _, a, _ = runs
+    other = parse_sweep(TINY.replace("seed = 7", "seed = 8"), "other.toml")
+    with pytest.raises(UserError, match="different sweep"):
+        run_sweep(other, a, progress=False, report=False)
+
+
+def test_report_of_a_real_run_has_every_table_and_figure(runs):
+    _, a, _ = runs
+    report = write_report(a).read_text()
+    for name in ("summary.csv", "stats.json", "sphere_success.png", "concave_cube_success.png",
+                 "sphere_time.png"):
+        assert (a / name).stat().st_size > 0, name
+        if name.endswith(".png"):
+            assert name in report
+    assert "## Experiment `sphere`" in report and "## Experiment `concave_cube`" in report
+    assert "Fisher" in report and "ANOVA" in report
+
+
+def test_killed_run_resumes_to_the_same_table(runs, tmp_path):
+    _, a, _ = runs
+    (tmp_path / "tiny.toml").write_text(TINY)
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "hgjax.cli", "run", str(tmp_path / "tiny.toml"), "--out", str(out),
+           "--chunk-size", "3", "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:
+        if list((out / "chunks").glob("*.parquet")) if (out / "chunks").exists() else []:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = list((out / "chunks").glob("*.parquet"))
+    assert 0 < len(done) < 6, "the kill should land mid-run"
+    assert not (out / "trials.parquet").exists()
+    finished = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert finished.returncode == 0, finished.stderr
+    pd.testing.assert_frame_equal(pd.read_parquet(a / "trials.parquet"),
+                                  pd.read_parquet(out / "trials.parquet"))
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["run", "no/such/sweep.toml", "--out", "x"], "no/such/sweep.toml"),
+        (["report", "no/such/dir"], "no/such/dir"),
+        (["scene", "concave_cub"], "concave_cube"),
+        (["scene", "cube", "--scale", "0"], "--scale"),
+        (["frobnicate"], "invalid choice"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(args, needle):
+    r = subprocess.run([sys.executable, "-m", "hgjax.cli", *args], capture_output=True, text=True)
+    lines = [line for line in r.stderr.splitlines() if not line.startswith("Failed to import")]
+    assert r.returncode == 2
+    assert len(lines) == 1 and lines[0].startswith("hgjax: ") and needle in lines[0], r.stderr
+    assert "Traceback" not in r.stderr

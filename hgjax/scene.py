@@ -28,13 +28,17 @@ DOFS_PER_FINGER = 4
 OBJECT_GROUP = 1
 """Geom group of the object, so `mj_ray` can be told to see it alone."""
 
-OPEN_TIP = np.array([0.07, 0.0, 0.0045])
+OPEN_TIP = np.array([0.07, 0.0003, 0.0045])
 """Right fingertip in the open hand (m); the left one is its mirror image in x. The hand
 closes by moving each fingertip in a straight line from here toward the other, 4.5 mm
 above the object's rest position, its distal link held along the line (IK on the
 finger's redundant DoF), so the tip leads and meets the object before any link. That
 height and the held axis let both tips reach every study object at every orientation
-(checked on a 2.5° grid over −5…95°, also with the object ±1.5 mm higher or lower)."""
+(checked on a 2.5° grid over −5…95°, also with the object ±1.5 mm higher or lower).
+The 0.3 mm offset in y keeps the fingertips off the objects' mirror plane y = 0, where
+mesh edges lie and a ray could graze an edge exactly (measure zero, but the study's
+symmetric poses sit right on it and MuJoCo's mj_ray then misses where the JAX caster,
+with its edge slack, hits)."""
 APPROACH_STAGES = 4
 """Waypoints of the staged IK that follows the closing line to the first touch."""
 _OPEN_GUESS = np.deg2rad([0.0, -20.0, 60.0, 60.0])

@@ -1,0 +1,188 @@
+"""`hgjax bench`: the same trials through every path, side by side, in one invocation.
+
+Paths: (1) the serial reference — NumPy controller + MuJoCo C, one trial after another;
+(2) that reference over every CPU core (multiprocessing); (3) hgjax on the CPU; (4) hgjax
+on the GPU when there is one. The trials are the study's concave-cube experiment (or a
+fixed, evenly spread subset of it); the CPU references run a fixed subset of those
+trials, since their cost per trial does not depend on how many run. Every path reports
+trials/s and probes/s with compile time apart, peak memory, its ratio to the serial
+reference, and how many of the shared trials end with the same outcome.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import resource
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import pandas as pd
+
+from hgjax import kinematics, rollout
+from hgjax.runner import Program, base_params, result_columns, trial_inputs
+from hgjax.sweep import expand, load_sweep
+
+PAPER = Path(__file__).resolve().parent.parent / "sweeps" / "paper.toml"
+RAYS_PER_PROBE = 12
+"""Rays cast per probe: translate, approach and wrap, plus three links, for each finger."""
+FLOPS_PER_TEST = 40
+"""Floating-point operations of one ray–triangle test (two crosses, three dots, compares)."""
+H100_FP32_FLOPS = 67e12
+"""NVIDIA H100 SXM peak non-tensor FP32 rate (vendor datasheet)."""
+
+
+def concave_cube_trials(n: int | None) -> pd.DataFrame:
+    trials = expand(load_sweep(PAPER))
+    trials = trials[trials["experiment"] == "concave_cube"].reset_index(drop=True)
+    if n is not None and n < len(trials):
+        trials = trials.iloc[np.linspace(0, len(trials) - 1, n).round().astype(int)]
+    return trials.reset_index(drop=True)
+
+
+_WORKER = {}
+
+
+def _serial_init():
+    """Build the scene once per worker process, outside the timed part."""
+    from hgjax import serial
+    from hgjax.scene import build_scene
+
+    scene = build_scene("concave_cube")
+    _WORKER.update(scene=scene, hand=serial.SerialHand(scene), params=base_params(load_sweep(PAPER)))
+
+
+def _serial_worker(rows: list[dict]) -> list[tuple[int, str, int]]:
+    from hgjax import serial
+
+    if not _WORKER:
+        _serial_init()
+    out = []
+    for r in rows:
+        quat = [r["quat_w"], r["quat_x"], r["quat_y"], r["quat_z"]]
+        res = serial.simulate(_WORKER["scene"], quat, [r["pos_x"], r["pos_y"], r["pos_z"]],
+                              r["step_size_mm"] / 1000, r["controller"] == "switching", r["seed"],
+                              _WORKER["params"], _WORKER["hand"])
+        out.append((r["trial_id"], res.outcome, res.n_probes))
+    return out
+
+
+def run_serial(rows: pd.DataFrame, workers: int):
+    """Outcomes, wall time and peak memory (MiB) of the reference on `workers` processes.
+
+    Worker start-up (imports, building the scene) is left out of the time: what is
+    measured is the trials, as a researcher's long run would see them.
+    """
+    records = rows.to_dict("records")
+    if workers == 1:
+        _serial_init()
+        t0 = time.perf_counter()
+        out = _serial_worker(records)
+        wall = time.perf_counter() - t0
+    else:
+        parts = [records[i::workers] for i in range(workers)]
+        with mp.get_context("spawn").Pool(workers, initializer=_serial_init) as pool:
+            pool.map(_serial_worker, [[] for _ in range(workers)])  # wait for every worker
+            t0 = time.perf_counter()
+            out = [x for part in pool.map(_serial_worker, parts) for x in part]
+            wall = time.perf_counter() - t0
+    table = pd.DataFrame(out, columns=["trial_id", "outcome", "n_probes"]).set_index("trial_id")
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    if workers > 1:
+        rss += resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024 * workers
+    return table, wall, rss
+
+
+def run_hgjax(rows: pd.DataFrame, device, batch: int | None = None, pad: int | None = None):
+    """Outcomes, wall time after compile, compile time and peak device memory (MiB)."""
+    from hgjax.scene import build_scene
+
+    params = base_params(load_sweep(PAPER))
+    scene = build_scene("concave_cube")
+    with jax.default_device(device):
+        hand = kinematics.make_hand()
+        tris = scene.triangles(pad_to=pad or -(-len(scene.mesh.faces) // 512) * 512)
+        size = batch or len(rows)
+        chunks = [rows.iloc[i : i + size] for i in range(0, len(rows), size)]
+        inputs = [trial_inputs(c, size) for c in chunks]
+        program = Program([device], hand, tris, inputs[0], params)
+        program(hand, tris, inputs[0], params)  # warm: first call moves the constants
+        t0 = time.perf_counter()
+        cols = [result_columns(program(hand, tris, i, params), len(c)) for c, i in zip(chunks, inputs, strict=True)]
+        wall = time.perf_counter() - t0
+    table = pd.DataFrame({k: np.concatenate([c[k] for c in cols]) for k in ("outcome", "n_probes")})
+    table.index = rows["trial_id"].to_numpy()
+    stats = device.memory_stats() or {}
+    peak = stats.get("peak_bytes_in_use", 0) / 2**20 or resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return table, wall, program.compile_s, peak
+
+
+def main(args) -> int:
+    quick = args.quick
+    n_all = args.trials or (64 if quick else 2800)
+    n_ref = min(n_all, 24 if quick else 200)
+    rows = concave_cube_trials(n_all)
+    ref_rows = rows.iloc[np.linspace(0, len(rows) - 1, n_ref).round().astype(int)]
+    cores = os.cpu_count() or 1
+    results = []
+
+    def add(name, table, wall, compile_s, mem, n):
+        probes = int(table["n_probes"].sum())
+        results.append({"path": name, "trials": n, "wall_s": wall, "compile_s": compile_s,
+                        "trials_per_s": n / wall, "probes_per_s": probes / wall, "peak_mib": mem,
+                        "table": table})
+
+    print(f"bench: concave_cube, {len(rows)} trials (CPU references: {len(ref_rows)}), {cores} cores")
+    t, w, m = run_serial(ref_rows, 1)
+    add("serial NumPy + MuJoCo C (1 core)", t, w, None, m, len(ref_rows))
+    t, w, m = run_serial(ref_rows, cores)
+    add(f"same, multiprocessing ({cores} cores)", t, w, None, m, len(ref_rows))
+    cpu = jax.devices("cpu")[0]
+    t, w, c, m = run_hgjax(ref_rows, cpu)
+    add("hgjax, CPU", t, w, c, m, len(ref_rows))
+    gpus = [d for d in jax.devices() if d.platform == "gpu"]
+    if gpus:
+        t, w, c, m = run_hgjax(rows, gpus[0])
+        add(f"hgjax, GPU ({gpus[0].device_kind})", t, w, c, m, len(rows))
+
+    serial_rate = results[0]["trials_per_s"]
+    ref = results[0]["table"]
+    print(f"\n{'path':<44} {'trials':>6} {'trials/s':>10} {'probes/s':>11} {'compile s':>9} "
+          f"{'peak MiB':>9} {'x serial':>9} {'agree':>7}")
+    for r in results:
+        shared = ref.index.intersection(r["table"].index)
+        agree = float(np.mean(ref.loc[shared, "outcome"] == r["table"].loc[shared, "outcome"]))
+        r["agreement"] = agree
+        r["ratio_to_serial"] = r["trials_per_s"] / serial_rate
+        comp = "-" if r["compile_s"] is None else f"{r['compile_s']:.1f}"
+        print(f"{r['path']:<44} {r['trials']:>6} {r['trials_per_s']:>10.1f} {r['probes_per_s']:>11.0f} "
+              f"{comp:>9} {r['peak_mib']:>9.0f} {r['ratio_to_serial']:>9.1f} {agree:>7.1%}")
+    if gpus:
+        g = results[-1]
+        tests = g["probes_per_s"] * RAYS_PER_PROBE * 4608
+        print(f"\nGPU: {tests:.3g} ray-triangle tests/s ({RAYS_PER_PROBE} rays x 4608 triangles a probe);"
+              f" {tests * FLOPS_PER_TEST / H100_FP32_FLOPS:.1%} of the H100's FP32 peak at "
+              f"{FLOPS_PER_TEST} flops a test. GPU vs all cores: "
+              f"{g['trials_per_s'] / results[1]['trials_per_s']:.0f}x")
+    if args.scaling and gpus:
+        scaling(rows, gpus[0])
+    if args.json:
+        Path(args.json).write_text(json.dumps(
+            [{k: v for k, v in r.items() if k != "table"} for r in results], indent=2))
+    return 0
+
+
+def scaling(rows: pd.DataFrame, device) -> None:
+    """trials/s and peak memory against batch size, and cost per trial against triangles."""
+    print(f"\n{'batch':>7} {'trials/s':>10} {'peak MiB':>9}")
+    for b in (256, 2800, 16384, 65536):
+        reps = rows.iloc[np.arange(b) % len(rows)]
+        t, w, c, m = run_hgjax(reps, device, batch=b)
+        print(f"{b:>7} {b / w:>10.0f} {m:>9.0f}   (compile {c:.1f} s)")
+    print(f"\n{'triangles':>9} {'us/trial':>9}")
+    for pad in (4608, 9216, 18432):
+        t, w, c, m = run_hgjax(rows, device, pad=pad)
+        print(f"{pad:>9} {w / len(rows) * 1e6:>9.1f}")

@@ -22,7 +22,7 @@ import jax
 import numpy as np
 import pandas as pd
 
-from hgjax import kinematics, rollout
+from hgjax import kinematics
 from hgjax.runner import Program, base_params, result_columns, trial_inputs
 from hgjax.sweep import expand, load_sweep
 
@@ -52,7 +52,14 @@ def _serial_init():
     from hgjax.scene import build_scene
 
     scene = build_scene("concave_cube")
-    _WORKER.update(scene=scene, hand=serial.SerialHand(scene), params=base_params(load_sweep(PAPER)))
+    _WORKER.update(
+        scene=scene, hand=serial.SerialHand(scene), params=base_params(load_sweep(PAPER))
+    )
+
+
+def _worker_init():
+    jax.config.update("jax_platforms", "cpu")  # a worker process never touches the GPU
+    _serial_init()
 
 
 def _serial_worker(rows: list[dict]) -> list[tuple[int, str, int]]:
@@ -63,9 +70,16 @@ def _serial_worker(rows: list[dict]) -> list[tuple[int, str, int]]:
     out = []
     for r in rows:
         quat = [r["quat_w"], r["quat_x"], r["quat_y"], r["quat_z"]]
-        res = serial.simulate(_WORKER["scene"], quat, [r["pos_x"], r["pos_y"], r["pos_z"]],
-                              r["step_size_mm"] / 1000, r["controller"] == "switching", r["seed"],
-                              _WORKER["params"], _WORKER["hand"])
+        res = serial.simulate(
+            _WORKER["scene"],
+            quat,
+            [r["pos_x"], r["pos_y"], r["pos_z"]],
+            r["step_size_mm"] / 1000,
+            r["controller"] == "switching",
+            r["seed"],
+            _WORKER["params"],
+            _WORKER["hand"],
+        )
         out.append((r["trial_id"], res.outcome, res.n_probes))
     return out
 
@@ -84,7 +98,7 @@ def run_serial(rows: pd.DataFrame, workers: int):
         wall = time.perf_counter() - t0
     else:
         parts = [records[i::workers] for i in range(workers)]
-        with mp.get_context("spawn").Pool(workers, initializer=_serial_init) as pool:
+        with mp.get_context("spawn").Pool(workers, initializer=_worker_init) as pool:
             pool.map(_serial_worker, [[] for _ in range(workers)])  # wait for every worker
             t0 = time.perf_counter()
             out = [x for part in pool.map(_serial_worker, parts) for x in part]
@@ -111,12 +125,18 @@ def run_hgjax(rows: pd.DataFrame, device, batch: int | None = None, pad: int | N
         program = Program([device], hand, tris, inputs[0], params)
         program(hand, tris, inputs[0], params)  # warm: first call moves the constants
         t0 = time.perf_counter()
-        cols = [result_columns(program(hand, tris, i, params), len(c)) for c, i in zip(chunks, inputs, strict=True)]
+        cols = [
+            result_columns(program(hand, tris, i, params), len(c))
+            for c, i in zip(chunks, inputs, strict=True)
+        ]
         wall = time.perf_counter() - t0
     table = pd.DataFrame({k: np.concatenate([c[k] for c in cols]) for k in ("outcome", "n_probes")})
     table.index = rows["trial_id"].to_numpy()
     stats = device.memory_stats() or {}
-    peak = stats.get("peak_bytes_in_use", 0) / 2**20 or resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    peak = (
+        stats.get("peak_bytes_in_use", 0) / 2**20
+        or resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    )
     return table, wall, program.compile_s, peak
 
 
@@ -131,11 +151,22 @@ def main(args) -> int:
 
     def add(name, table, wall, compile_s, mem, n):
         probes = int(table["n_probes"].sum())
-        results.append({"path": name, "trials": n, "wall_s": wall, "compile_s": compile_s,
-                        "trials_per_s": n / wall, "probes_per_s": probes / wall, "peak_mib": mem,
-                        "table": table})
+        results.append(
+            {
+                "path": name,
+                "trials": n,
+                "wall_s": wall,
+                "compile_s": compile_s,
+                "trials_per_s": n / wall,
+                "probes_per_s": probes / wall,
+                "peak_mib": mem,
+                "table": table,
+            }
+        )
 
-    print(f"bench: concave_cube, {len(rows)} trials (CPU references: {len(ref_rows)}), {cores} cores")
+    print(
+        f"bench: concave_cube, {len(rows)} trials (CPU references: {len(ref_rows)}), {cores} cores"
+    )
     t, w, m = run_serial(ref_rows, 1)
     add("serial NumPy + MuJoCo C (1 core)", t, w, None, m, len(ref_rows))
     t, w, m = run_serial(ref_rows, cores)
@@ -150,28 +181,35 @@ def main(args) -> int:
 
     serial_rate = results[0]["trials_per_s"]
     ref = results[0]["table"]
-    print(f"\n{'path':<44} {'trials':>6} {'trials/s':>10} {'probes/s':>11} {'compile s':>9} "
-          f"{'peak MiB':>9} {'x serial':>9} {'agree':>7}")
+    print(
+        f"\n{'path':<44} {'trials':>6} {'trials/s':>10} {'probes/s':>11} {'compile s':>9} "
+        f"{'peak MiB':>9} {'x serial':>9} {'agree':>7}"
+    )
     for r in results:
         shared = ref.index.intersection(r["table"].index)
         agree = float(np.mean(ref.loc[shared, "outcome"] == r["table"].loc[shared, "outcome"]))
         r["agreement"] = agree
         r["ratio_to_serial"] = r["trials_per_s"] / serial_rate
         comp = "-" if r["compile_s"] is None else f"{r['compile_s']:.1f}"
-        print(f"{r['path']:<44} {r['trials']:>6} {r['trials_per_s']:>10.1f} {r['probes_per_s']:>11.0f} "
-              f"{comp:>9} {r['peak_mib']:>9.0f} {r['ratio_to_serial']:>9.1f} {agree:>7.1%}")
+        print(
+            f"{r['path']:<44} {r['trials']:>6} {r['trials_per_s']:>10.1f} {r['probes_per_s']:>11.0f} "
+            f"{comp:>9} {r['peak_mib']:>9.0f} {r['ratio_to_serial']:>9.1f} {agree:>7.1%}"
+        )
     if gpus:
         g = results[-1]
         tests = g["probes_per_s"] * RAYS_PER_PROBE * 4608
-        print(f"\nGPU: {tests:.3g} ray-triangle tests/s ({RAYS_PER_PROBE} rays x 4608 triangles a probe);"
-              f" {tests * FLOPS_PER_TEST / H100_FP32_FLOPS:.1%} of the H100's FP32 peak at "
-              f"{FLOPS_PER_TEST} flops a test. GPU vs all cores: "
-              f"{g['trials_per_s'] / results[1]['trials_per_s']:.0f}x")
+        print(
+            f"\nGPU: {tests:.3g} ray-triangle tests/s ({RAYS_PER_PROBE} rays x 4608 triangles a probe);"
+            f" {tests * FLOPS_PER_TEST / H100_FP32_FLOPS:.1%} of the H100's FP32 peak at "
+            f"{FLOPS_PER_TEST} flops a test. GPU vs all cores: "
+            f"{g['trials_per_s'] / results[1]['trials_per_s']:.0f}x"
+        )
     if args.scaling and gpus:
         scaling(rows, gpus[0])
     if args.json:
-        Path(args.json).write_text(json.dumps(
-            [{k: v for k, v in r.items() if k != "table"} for r in results], indent=2))
+        Path(args.json).write_text(
+            json.dumps([{k: v for k, v in r.items() if k != "table"} for r in results], indent=2)
+        )
     return 0
 
 

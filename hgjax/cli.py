@@ -61,7 +61,9 @@ def cmd_scene(args) -> int:
     print(f"triangles   {info['triangles']}")
     print(f"watertight  {info['watertight']}  bodies {info['bodies']}")
     print(f"volume      {info['volume'] * 1e6:.3f} cm^3")
-    print(f"hull volume {info['hull_volume'] * 1e6:.3f} cm^3 (ratio {info['volume'] / info['hull_volume']:.3f})")
+    print(
+        f"hull volume {info['hull_volume'] * 1e6:.3f} cm^3 (ratio {info['volume'] / info['hull_volume']:.3f})"
+    )
     print(f"bounding box {size} mm")
     print(f"model       {scene.model.nq} hand DoFs, {scene.model.nmesh} mesh, compiled in MuJoCo")
     return 0
@@ -86,7 +88,8 @@ def cmd_run(args) -> int:
         import jax
 
         jax.distributed.initialize(
-            coordinator_address=args.coordinator, num_processes=args.num_processes,
+            coordinator_address=args.coordinator,
+            num_processes=args.num_processes,
             process_id=args.process_id,
         )
         process = (jax.process_index(), jax.process_count())
@@ -94,8 +97,13 @@ def cmd_run(args) -> int:
         process = (0, 1)
     from hgjax.runner import run_sweep
 
-    out = run_sweep(sweep, Path(args.out), chunk_size=args.chunk_size,
-                    progress=not args.no_progress, process=process)
+    out = run_sweep(
+        sweep,
+        Path(args.out),
+        chunk_size=args.chunk_size,
+        progress=not args.no_progress,
+        process=process,
+    )
     if process[0] == 0:
         print(f"wrote {out / 'trials.parquet'} and {out / 'report.md'}")
     return 0
@@ -131,8 +139,11 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--json", action="store_true", help="with --plan: as JSON")
     r.add_argument("--chunk-size", type=_positive_int, help="trials per batch")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
-    r.add_argument("--distributed", action="store_true",
-                   help="multi-host: jax.distributed.initialize, each process runs a share")
+    r.add_argument(
+        "--distributed",
+        action="store_true",
+        help="multi-host: jax.distributed.initialize, each process runs a share",
+    )
     r.add_argument("--coordinator", help="with --distributed: host:port of process 0")
     r.add_argument("--num-processes", type=_positive_int)
     r.add_argument("--process-id", type=int)
@@ -145,7 +156,9 @@ def parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="hgjax against the serial and all-cores CPU references")
     b.add_argument("--quick", action="store_true", help="a CPU-sized subset (a couple of minutes)")
     b.add_argument("--trials", type=_positive_int, help="trials of the concave-cube experiment")
-    b.add_argument("--scaling", action="store_true", help="also trials/s against batch size and triangles")
+    b.add_argument(
+        "--scaling", action="store_true", help="also trials/s against batch size and triangles"
+    )
     b.add_argument("--json", help="also write the results to this JSON file")
     b.set_defaults(func=cmd_bench)
     return p
@@ -160,8 +173,10 @@ def main(argv=None) -> int:
         print(f"hgjax: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("hgjax: interrupted; finished chunks are kept, rerun the same command to continue",
-              file=sys.stderr)
+        print(
+            "hgjax: interrupted; finished chunks are kept, rerun the same command to continue",
+            file=sys.stderr,
+        )
         return 130
 
 

@@ -79,7 +79,9 @@ def cast(tris: Triangles, origin: jnp.ndarray, direction: jnp.ndarray, length: j
     # Barycentric slack: a ray through an edge must hit one of its two triangles even
     # after rounding (float32 rounding of u, v is ~1e-7 relative to the edge length).
     tol = 1e-5 if t.dtype == jnp.float32 else 1e-9
-    valid = ok & (u >= -tol) & (v >= -tol) & (u + v <= 1 + tol) & (t > 1e-9) & (t <= length[:, None])
+    valid = (
+        ok & (u >= -tol) & (v >= -tol) & (u + v <= 1 + tol) & (t > 1e-9) & (t <= length[:, None])
+    )
     t = jnp.where(valid, t, jnp.inf)
     # min, then the first index attaining it: XLA:CPU miscompiled a fused argmin here.
     dist = jnp.min(t, axis=1)
@@ -95,7 +97,9 @@ def cast(tris: Triangles, origin: jnp.ndarray, direction: jnp.ndarray, length: j
     )
 
 
-def cast_world(tris: Triangles, rot: jnp.ndarray, pos: jnp.ndarray, origin, direction, length) -> Hit:
+def cast_world(
+    tris: Triangles, rot: jnp.ndarray, pos: jnp.ndarray, origin, direction, length
+) -> Hit:
     """`cast` for rays in the world frame against a mesh posed at (rot (3,3), pos (3,)).
 
     The rays move into the object's frame (two vectors each) rather than the mesh into

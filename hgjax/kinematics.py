@@ -66,7 +66,9 @@ def link_points(hand: Hand, q: jnp.ndarray) -> jnp.ndarray:
     return jnp.concatenate([d.xpos[hand.link_body], d.site_xpos[hand.tip_site][:, None]], axis=1)
 
 
-def ik(hand: Hand, q0: jnp.ndarray, targets: jnp.ndarray, pitch=None) -> tuple[jnp.ndarray, jnp.ndarray]:
+def ik(
+    hand: Hand, q0: jnp.ndarray, targets: jnp.ndarray, pitch=None
+) -> tuple[jnp.ndarray, jnp.ndarray]:
     """Joint angles that put each fingertip on its target.
 
     Args:

@@ -145,4 +145,6 @@ def transition(fingers: Fingers, event: Event, params: ControllerParams) -> Fing
 def finish(fingers: Fingers, done: jnp.ndarray, timed_out: jnp.ndarray) -> Fingers:
     """Trial-level ends: the done test passed (all to DONE) or time ran out (TIMEOUT)."""
     phase = jnp.where(done, Phase.DONE, jnp.where(timed_out, Phase.TIMEOUT, fingers.phase))
-    return fingers._replace(phase=jnp.where(active(fingers), phase, fingers.phase).astype(jnp.int32))
+    return fingers._replace(
+        phase=jnp.where(active(fingers), phase, fingers.phase).astype(jnp.int32)
+    )

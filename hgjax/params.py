@@ -60,7 +60,9 @@ class ControllerParams:
         return dataclasses.replace(self, **changes)
 
 
-NUMERIC_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerParams) if f.name != "switching")
+NUMERIC_FIELDS = tuple(
+    f.name for f in dataclasses.fields(ControllerParams) if f.name != "switching"
+)
 
 jax.tree_util.register_dataclass(
     ControllerParams, data_fields=list(NUMERIC_FIELDS), meta_fields=["switching"]

@@ -93,12 +93,18 @@ def probe(hand: Hand, tris: Triangles, pose: Pose, q, x, n, dx, move, params: Co
     x_new = jnp.where(
         first_b[:, None],
         start + blocked.dist[:, None] * t_dir,
-        jnp.where(first_a[:, None], start + dx - a.dist[:, None] * n, low - wrap.dist[:, None] * t_dir),
+        jnp.where(
+            first_a[:, None], start + dx - a.dist[:, None] * n, low - wrap.dist[:, None] * t_dir
+        ),
     )
-    n_new = jnp.where(first_b[:, None], blocked.normal, jnp.where(first_a[:, None], a.normal, wrap.normal))
+    n_new = jnp.where(
+        first_b[:, None], blocked.normal, jnp.where(first_a[:, None], a.normal, wrap.normal)
+    )
     # A missed approach goes the whole way down and back up to the wrap's depth.
     missed = 2 * params.approach_max - depth + wrap.dist
-    path = params.clearance + jnp.where(first_b, blocked.dist, t_len + jnp.where(first_a, a.dist, missed))
+    path = params.clearance + jnp.where(
+        first_b, blocked.dist, t_len + jnp.where(first_a, a.dist, missed)
+    )
     ok, q_new = _reach(hand, tris, pose, q, jnp.where(touched[:, None], x_new, x), touched, params)
     return Touch(
         ok=ok,
@@ -133,5 +139,3 @@ def first_touch(hand: Hand, tris: Triangles, pose: Pose, params: ControllerParam
     ok, q = _reach(hand, tris, pose, q, x, hit.hit, params)
     touch = Touch(ok=ok, x=x, n=hit.normal, q=q, path=hit.dist, reach_failed=hit.hit & ~ok)
     return touch, jnp.all(links_clear(hand, tris, pose, q0, params))
-
-

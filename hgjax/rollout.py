@@ -40,7 +40,14 @@ class Status(enum.IntEnum):
     NONFINITE = 5
 
 
-OUTCOMES = ("done", "timeout_equilibrium", "timeout_cycling", "lost_contact", "unreachable", "nonfinite")
+OUTCOMES = (
+    "done",
+    "timeout_equilibrium",
+    "timeout_cycling",
+    "lost_contact",
+    "unreachable",
+    "nonfinite",
+)
 
 
 class TrialInputs(NamedTuple):
@@ -95,7 +102,9 @@ def noise_key(seed: jnp.ndarray) -> jnp.ndarray:
 def seed_words(seed) -> jnp.ndarray:
     """A 64-bit integer seed (or an array of them) as uint32 words (..., 2), low first."""
     seed = np.asarray(seed, np.int64).astype(np.uint64)
-    return np.stack([seed & np.uint64(0xFFFFFFFF), seed >> np.uint64(32)], axis=-1).astype(np.uint32)
+    return np.stack([seed & np.uint64(0xFFFFFFFF), seed >> np.uint64(32)], axis=-1).astype(
+        np.uint32
+    )
 
 
 def _trial_params(params: ControllerParams, inputs: TrialInputs) -> ControllerParams:
@@ -113,7 +122,9 @@ def _elapsed(path, move, params):
 
 def _finite(*trees):
     leaves = [leaf for tree in trees for leaf in jax.tree.leaves(tree)]
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in leaves if leaf.dtype.kind == "f"]))
+    return jnp.all(
+        jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in leaves if leaf.dtype.kind == "f"])
+    )
 
 
 def _grasped(fingers: Fingers, x, n, params):
@@ -147,7 +158,9 @@ def init(hand: Hand, tris: Triangles, inputs: TrialInputs, params: ControllerPar
     )
 
 
-def step(hand: Hand, tris: Triangles, inputs: TrialInputs, params: ControllerParams, s: Trial) -> Trial:
+def step(
+    hand: Hand, tris: Triangles, inputs: TrialInputs, params: ControllerParams, s: Trial
+) -> Trial:
     """One control step: the law, one probe per active finger, the state machine."""
     params = _trial_params(params, inputs)
     dx = machine.command(s.fingers, controller.displacements(s.x, s.n, s.fingers.concave, params))
@@ -163,7 +176,9 @@ def step(hand: Hand, tris: Triangles, inputs: TrialInputs, params: ControllerPar
     timed_out = t >= params.t_max
     fingers = machine.finish(fingers, done, timed_out)
     status = jnp.where(
-        done, Status.DONE, jnp.where(lost, Status.LOST, jnp.where(timed_out, Status.TIMEOUT, Status.RUNNING))
+        done,
+        Status.DONE,
+        jnp.where(lost, Status.LOST, jnp.where(timed_out, Status.TIMEOUT, Status.RUNNING)),
     )
     new = Trial(
         q=touch.q,
@@ -231,10 +246,20 @@ def trace(hand: Hand, tris: Triangles, inputs: TrialInputs, params: ControllerPa
 
     def snap(s: Trial):
         f_n, m_n = controller.net_wrench(s.x, s.n)
-        return (s.x, s.n, s.fingers.phase, jnp.linalg.norm(f_n), jnp.linalg.norm(m_n), s.t, s.status)
+        return (
+            s.x,
+            s.n,
+            s.fingers.phase,
+            jnp.linalg.norm(f_n),
+            jnp.linalg.norm(m_n),
+            s.t,
+            s.status,
+        )
 
     def body(s, _):
-        s = jax.lax.cond(s.status == Status.RUNNING, lambda: step(hand, tris, inputs, params, s), lambda: s)
+        s = jax.lax.cond(
+            s.status == Status.RUNNING, lambda: step(hand, tris, inputs, params, s), lambda: s
+        )
         return s, snap(s)
 
     s0 = init(hand, tris, inputs, params)

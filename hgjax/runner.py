@@ -190,8 +190,13 @@ def run_sweep(
         (key, g.iloc[i : i + size]) for key, g in _groups(todo) for i in range(0, len(g), size)
     ]
     mine = chunks[index::count]
-    with tqdm(total=sum(len(c) for _, c in mine), unit="trial", disable=not progress,
-              desc=f"{sweep.name}", dynamic_ncols=True) as bar:
+    with tqdm(
+        total=sum(len(c) for _, c in mine),
+        unit="trial",
+        disable=not progress,
+        desc=f"{sweep.name}",
+        dynamic_ncols=True,
+    ) as bar:
         for key, rows in mine:
             tris = scenes[key].triangles(pad_to=pad)
             inputs = trial_inputs(rows, size)
@@ -209,8 +214,15 @@ def run_sweep(
         return out
     table = _wait_for_all(out, trials, count)
     _atomic_write(out / "trials.parquet", lambda p: table.to_parquet(p, index=False))
-    info = run_info(len(trials), len(todo), time.perf_counter() - t_start,
-                    program.compile_s if program else None, size, pad, devices)
+    info = run_info(
+        len(trials),
+        len(todo),
+        time.perf_counter() - t_start,
+        program.compile_s if program else None,
+        size,
+        pad,
+        devices,
+    )
     _atomic_write(out / "run.json", lambda p: p.write_text(json.dumps(info, indent=2)))
     if sweep.record:
         write_records(out, sweep, trials, scenes, pad, hand, params)
@@ -269,12 +281,24 @@ def write_records(out, sweep, trials, scenes, pad, hand, params) -> None:
             rec = jax.tree.map(np.asarray, rec)
             last = int(np.argmax(rec.status != rollout.Status.RUNNING)) + 1
             for i, f in enumerate(FINGERS):
-                frames.append(pd.DataFrame({
-                    "trial_id": row["trial_id"], "probe": np.arange(last), "finger": f,
-                    "x": rec.x[:last, i, 0], "y": rec.x[:last, i, 1], "z": rec.x[:last, i, 2],
-                    "nx": rec.n[:last, i, 0], "ny": rec.n[:last, i, 1], "nz": rec.n[:last, i, 2],
-                    "phase": rec.phase[:last, i], "force_residual": rec.force_residual[:last],
-                    "moment_residual": rec.moment_residual[:last], "t": rec.t[:last],
-                }))
+                frames.append(
+                    pd.DataFrame(
+                        {
+                            "trial_id": row["trial_id"],
+                            "probe": np.arange(last),
+                            "finger": f,
+                            "x": rec.x[:last, i, 0],
+                            "y": rec.x[:last, i, 1],
+                            "z": rec.x[:last, i, 2],
+                            "nx": rec.n[:last, i, 0],
+                            "ny": rec.n[:last, i, 1],
+                            "nz": rec.n[:last, i, 2],
+                            "phase": rec.phase[:last, i],
+                            "force_residual": rec.force_residual[:last],
+                            "moment_residual": rec.moment_residual[:last],
+                            "t": rec.t[:last],
+                        }
+                    )
+                )
     table = pd.concat(frames, ignore_index=True)
     _atomic_write(out / "records.parquet", lambda p: table.to_parquet(p, index=False))

@@ -61,7 +61,9 @@ def open_pose() -> np.ndarray:
             sl = slice(i * DOFS_PER_FINGER, (i + 1) * DOFS_PER_FINGER)
             mujoco.mj_jac(m, d, jacp, None, d.site_xpos[info.tip_site[i]], info.distal_body[i])
             J = jacp[:, sl]
-            q[sl] += J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(3), targets[i] - d.site_xpos[info.tip_site[i]])
+            q[sl] += J.T @ np.linalg.solve(
+                J @ J.T + 1e-6 * np.eye(3), targets[i] - d.site_xpos[info.tip_site[i]]
+            )
         q = np.clip(q, info.lower, info.upper)
     return q
 

@@ -66,16 +66,29 @@ class SerialHand:
 
     def link_points(self, q) -> np.ndarray:
         self._kin(q)
-        pts = [np.vstack([self.d.xpos[self.info.link_body[i]], self.d.site_xpos[self.info.tip_site[i]]])
-               for i in range(self.k)]
+        pts = [
+            np.vstack(
+                [self.d.xpos[self.info.link_body[i]], self.d.site_xpos[self.info.tip_site[i]]]
+            )
+            for i in range(self.k)
+        ]
         return np.array(pts)
 
     def ray(self, origin, direction, length):
         """(hit, dist, normal) of the segment origin + t·direction, 0 < t <= length."""
         if length <= 0 or np.dot(direction, direction) < 1e-20:
             return False, length, np.zeros(3)
-        dist = mujoco.mj_ray(self.m, self.d, np.asarray(origin, float), np.asarray(direction, float),
-                             _GROUPS, 1, -1, self._geom, self._normal)
+        dist = mujoco.mj_ray(
+            self.m,
+            self.d,
+            np.asarray(origin, float),
+            np.asarray(direction, float),
+            _GROUPS,
+            1,
+            -1,
+            self._geom,
+            self._normal,
+        )
         if dist < 0 or dist <= 1e-9 or dist > length:
             return False, length, np.zeros(3)
         return True, dist, self._normal.copy()
@@ -131,7 +144,9 @@ def _sense(key, n, params: ControllerParams):
     """The rollout's sensing noise, drawn from the same JAX stream (no noise: n itself)."""
     if params.noise_rad == 0.0:
         return np.array([reference._unit(v, params.eps) for v in n])
-    noise = np.asarray(jax.random.normal(key, n.shape, np.float32 if n.dtype == np.float32 else None))
+    noise = np.asarray(
+        jax.random.normal(key, n.shape, np.float32 if n.dtype == np.float32 else None)
+    )
     return np.array([reference._unit(v, params.eps) for v in n + params.noise_rad * noise])
 
 
@@ -159,15 +174,26 @@ def first_touch(hand: SerialHand, params: ControllerParams):
     return ok, x, n, q, path, clear
 
 
-def simulate(scene: Scene, quat, pos, step_size: float, switching: bool, seed: int,
-             params: ControllerParams, hand: SerialHand | None = None) -> SerialResult:
+def simulate(
+    scene: Scene,
+    quat,
+    pos,
+    step_size: float,
+    switching: bool,
+    seed: int,
+    params: ControllerParams,
+    hand: SerialHand | None = None,
+) -> SerialResult:
     """One trial, exactly as `hgjax.rollout.simulate` runs it, in NumPy + MuJoCo C."""
     params = params.replace(step_size=float(step_size), switching=bool(switching))
     hand = hand or SerialHand(scene)
     hand.set_pose(np.asarray(quat, float), np.asarray(pos, float))
     k = hand.k
     ok, x, n_true, q, path, clear = first_touch(hand, params)
-    key, sub = jax.random.split(noise_key(seed_words(seed)))
+    # The rollout's noise stream, drawn only when there is noise (no device work otherwise).
+    key = sub = None
+    if params.noise_rad:
+        key, sub = jax.random.split(noise_key(seed_words(seed)))
     n = _sense(sub, n_true, params)
     fingers = [reference.Finger() for _ in range(k)]
     t = _elapsed(path, [True] * k, params)
@@ -208,7 +234,8 @@ def simulate(scene: Scene, quat, pos, step_size: float, switching: bool, seed: i
                 path[i] = params.clearance + t_len + 2 * params.approach_max - depth + w_dist
         target = np.where(touched[:, None], x_new, x)
         ok, q = hand.reach(q, target, touched, params)
-        key, sub = jax.random.split(key)
+        if key is not None:
+            key, sub = jax.random.split(key)
         sensed = _sense(sub, n_new, params)
         n_next = np.where(ok[:, None], sensed, n)
         x_next = np.where(ok[:, None], x_new, x)
@@ -230,8 +257,19 @@ def simulate(scene: Scene, quat, pos, step_size: float, switching: bool, seed: i
         elif t >= params.t_max:
             hist = np.array(history)
             spread = np.max(np.linalg.norm(hist - hist.mean(axis=0), axis=-1))
-            status = "timeout_equilibrium" if spread < STUCK_FRACTION * step_size else "timeout_cycling"
+            status = (
+                "timeout_equilibrium" if spread < STUCK_FRACTION * step_size else "timeout_cycling"
+            )
     assert status in OUTCOMES
     f_n, m_n = reference.net_wrench(x, n)
-    return SerialResult(status, t, probes, recoveries, float(np.linalg.norm(f_n)),
-                        float(np.linalg.norm(m_n)), x, n, contacts)
+    return SerialResult(
+        status,
+        t,
+        probes,
+        recoveries,
+        float(np.linalg.norm(f_n)),
+        float(np.linalg.norm(m_n)),
+        x,
+        n,
+        contacts,
+    )

@@ -27,7 +27,9 @@ def _poses(seed, n):
     caster may pick different (equally right) faces; a tilt keeps the comparison sharp.
     """
     rng = np.random.default_rng(seed)
-    about_y = Rotation.from_rotvec(np.c_[np.zeros(n), np.deg2rad(rng.uniform(0, 90, n)), np.zeros(n)])
+    about_y = Rotation.from_rotvec(
+        np.c_[np.zeros(n), np.deg2rad(rng.uniform(0, 90, n)), np.zeros(n)]
+    )
     tilt = Rotation.from_rotvec(rng.normal(size=(n, 3)) * 0.03)
     return (about_y * tilt).as_quat()[:, [3, 0, 1, 2]]
 
@@ -35,7 +37,11 @@ def _poses(seed, n):
 @pytest.fixture(scope="module")
 def traced():
     hand = kinematics.make_hand()
-    fn = jax.jit(jax.vmap(lambda h, t, i, p: rollout.trace(h, t, i, p, PROBES), in_axes=(None, None, 0, None)))
+    fn = jax.jit(
+        jax.vmap(
+            lambda h, t, i, p: rollout.trace(h, t, i, p, PROBES), in_axes=(None, None, 0, None)
+        )
+    )
     return hand, fn
 
 
@@ -49,17 +55,24 @@ def test_whole_trials_match_the_serial_reference(traced, name):
     switching = np.array([False, True, False, True])
     steps = np.array([0.002, 0.002, 0.005, 0.005])
     inputs = rollout.TrialInputs(
-        quat=jnp.asarray(quat), pos=jnp.zeros((n, 3)), step_size=jnp.asarray(steps),
-        switching=jnp.asarray(switching), seed=jnp.asarray(rollout.seed_words(np.arange(n))),
+        quat=jnp.asarray(quat),
+        pos=jnp.zeros((n, 3)),
+        step_size=jnp.asarray(steps),
+        switching=jnp.asarray(switching),
+        seed=jnp.asarray(rollout.seed_words(np.arange(n))),
     )
     res, rec = fn(hand, tris, inputs, PARAMS)
     hand_c = serial.SerialHand(scene)
     for i in range(n):
-        ref = serial.simulate(scene, quat[i], np.zeros(3), steps[i], switching[i], i, PARAMS, hand_c)
+        ref = serial.simulate(
+            scene, quat[i], np.zeros(3), steps[i], switching[i], i, PARAMS, hand_c
+        )
         where = f"{name} trial {i} ({'switching' if switching[i] else 'convex'}, {steps[i] * 1000:g} mm)"
         assert rollout.OUTCOMES[int(res.outcome[i])] == ref.outcome, where
         assert int(res.n_probes[i]) == ref.n_probes, where
-        np.testing.assert_allclose(float(res.time_s[i]), ref.time_s, rtol=1e-6, err_msg=where)  # ray distances agree to ~1e-8 m
+        np.testing.assert_allclose(
+            float(res.time_s[i]), ref.time_s, rtol=1e-6, err_msg=where
+        )  # ray distances agree to ~1e-8 m
         contacts = np.asarray(rec.x[i, : ref.n_probes + 1])
         np.testing.assert_allclose(contacts, np.array(ref.contacts), atol=1e-6, err_msg=where)
 
@@ -70,8 +83,11 @@ def test_rollout_compiles_once_across_objects_and_values():
     for name, step in (("sphere", 0.004), ("concave_cube", 0.002)):
         tris = build_scene(name).triangles(pad_to=PAD, dtype=np.float64)
         inputs = rollout.TrialInputs(
-            quat=jnp.asarray(_poses(1, 2)), pos=jnp.zeros((2, 3)), step_size=jnp.full(2, step),
-            switching=jnp.array([False, True]), seed=jnp.asarray(rollout.seed_words([5, 6])),
+            quat=jnp.asarray(_poses(1, 2)),
+            pos=jnp.zeros((2, 3)),
+            step_size=jnp.full(2, step),
+            switching=jnp.array([False, True]),
+            seed=jnp.asarray(rollout.seed_words([5, 6])),
         )
         jax.block_until_ready(fn(hand, tris, inputs, PARAMS.replace(tau_f=0.2)))
     assert fn._cache_size() == 1

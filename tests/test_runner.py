@@ -82,8 +82,13 @@ def test_a_run_directory_refuses_another_sweep(runs):
 def test_report_of_a_real_run_has_every_table_and_figure(runs):
     _, a, _ = runs
     report = write_report(a).read_text()
-    for name in ("summary.csv", "stats.json", "sphere_success.png", "concave_cube_success.png",
-                 "sphere_time.png"):
+    for name in (
+        "summary.csv",
+        "stats.json",
+        "sphere_success.png",
+        "concave_cube_success.png",
+        "sphere_time.png",
+    ):
         assert (a / name).stat().st_size > 0, name
         if name.endswith(".png"):
             assert name in report
@@ -95,8 +100,18 @@ def test_killed_run_resumes_to_the_same_table(runs, tmp_path):
     _, a, _ = runs
     (tmp_path / "tiny.toml").write_text(TINY)
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "hgjax.cli", "run", str(tmp_path / "tiny.toml"), "--out", str(out),
-           "--chunk-size", "3", "--no-progress"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "hgjax.cli",
+        "run",
+        str(tmp_path / "tiny.toml"),
+        "--out",
+        str(out),
+        "--chunk-size",
+        "3",
+        "--no-progress",
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 240
     while time.time() < deadline and proc.poll() is None:
@@ -110,8 +125,9 @@ def test_killed_run_resumes_to_the_same_table(runs, tmp_path):
     assert not (out / "trials.parquet").exists()
     finished = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert finished.returncode == 0, finished.stderr
-    pd.testing.assert_frame_equal(pd.read_parquet(a / "trials.parquet"),
-                                  pd.read_parquet(out / "trials.parquet"))
+    pd.testing.assert_frame_equal(
+        pd.read_parquet(a / "trials.parquet"), pd.read_parquet(out / "trials.parquet")
+    )
 
 
 @pytest.mark.parametrize(

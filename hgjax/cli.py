@@ -139,6 +139,8 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--json", action="store_true", help="with --plan: as JSON")
     r.add_argument("--chunk-size", type=_positive_int, help="trials per batch")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--no-report", action="store_true",
+                   help="write the trial table only (build the report later: hgjax report DIR)")
     r.add_argument(
         "--distributed",
         action="store_true",

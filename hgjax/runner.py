@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pandas as pd
-from jax.sharding import Mesh, PartitionSpec
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from hgjax import __version__, kinematics, rollout
 from hgjax.errors import UserError
@@ -83,9 +83,13 @@ def result_columns(res: rollout.Result, n: int) -> dict[str, np.ndarray]:
 
 
 def batch_function(devices: list):
-    """The batched rollout, split over `devices` along the trial axis when there are several."""
+    """The batched rollout over `devices`, and how to place its arguments there.
+
+    One device: plain `jit`. Several: `shard_map` over a `Mesh` of the trial axis, each
+    device running its own share (its own while loop) on replicated scene data.
+    """
     if len(devices) == 1:
-        return jax.jit(rollout.batch)
+        return jax.jit(rollout.batch), lambda *args: args
     mesh = Mesh(np.asarray(devices), ("trials",))
     trials, whole = PartitionSpec("trials"), PartitionSpec()
     sharded = jax.shard_map(
@@ -95,7 +99,13 @@ def batch_function(devices: list):
         out_specs=trials,
         check_vma=False,
     )
-    return jax.jit(sharded)
+    rep, split = NamedSharding(mesh, whole), NamedSharding(mesh, trials)
+
+    def place(hand, tris, inputs, params):
+        return (jax.device_put(hand, rep), jax.device_put(tris, rep),
+                jax.device_put(inputs, split), jax.device_put(params, rep))
+
+    return jax.jit(sharded), place
 
 
 class Program:
@@ -103,11 +113,12 @@ class Program:
 
     def __init__(self, devices, hand, tris, inputs, params):
         t0 = time.perf_counter()
-        self.compiled = batch_function(devices).lower(hand, tris, inputs, params).compile()
+        fn, self.place = batch_function(devices)
+        self.compiled = fn.lower(*self.place(hand, tris, inputs, params)).compile()
         self.compile_s = time.perf_counter() - t0
 
     def __call__(self, hand, tris, inputs, params):
-        return jax.block_until_ready(self.compiled(hand, tris, inputs, params))
+        return jax.block_until_ready(self.compiled(*self.place(hand, tris, inputs, params)))
 
 
 def _atomic_write(path: Path, write) -> None:
@@ -140,8 +151,8 @@ def finished_chunks(out: Path) -> pd.DataFrame:
     return pd.concat([pd.read_parquet(f) for f in files], ignore_index=True)
 
 
-def _groups(todo: pd.DataFrame):
-    return todo.groupby(["object_spec", "scale"], sort=False)
+def _groups(trials: pd.DataFrame):
+    return trials.groupby(["object_spec", "scale"], sort=False)
 
 
 def run_sweep(
@@ -151,6 +162,7 @@ def run_sweep(
     progress: bool = True,
     process: tuple[int, int] = (0, 1),
     report: bool = True,
+    on_all_done=None,
 ) -> Path:
     """Run every trial of `sweep` that `out` lacks, then write the table and report.
 
@@ -162,6 +174,8 @@ def run_sweep(
       process: (index, count) of this process among several sharing the run
         directory (multi-host); each runs every count-th chunk.
       report: write summary, statistics, figures and report.md at the end.
+      on_all_done: called in every process once every chunk is in (multi-host: leave
+        the distributed runtime together, before process 0 writes the results).
     """
     from tqdm import tqdm
 
@@ -172,24 +186,26 @@ def run_sweep(
     trials = expand(sweep)
     done = finished_chunks(out)
     done_ids = set(done["trial_id"]) if len(done) else set()
-    todo = trials[~trials["trial_id"].isin(done_ids)]
+    n_todo = int((~trials["trial_id"].isin(done_ids)).sum())
     devices = jax.local_devices()
     print(f"devices: {len(devices)} ({devices[0].platform})", flush=True)
 
     scenes = {key: build_scene(*key) for key, _ in _groups(trials)}
     pad = max(len(s.mesh.faces) for s in scenes.values())
     pad = -(-pad // TRIANGLE_BUCKET) * TRIANGLE_BUCKET
-    largest = max((len(g) for _, g in _groups(todo)), default=1)
+    largest = max(len(g) for _, g in _groups(trials))
     size = min(chunk_size or sweep.chunk_size, largest)
     size = -(-size // len(devices)) * len(devices)
     hand = kinematics.make_hand()
     params = base_params(sweep)
     program = None
     index, count = process
+    # Chunks are cut from the whole sweep, so every process (and every rerun) cuts the same
+    # ones; a chunk whose trials are all done is skipped.
     chunks = [
-        (key, g.iloc[i : i + size]) for key, g in _groups(todo) for i in range(0, len(g), size)
+        (key, g.iloc[i : i + size]) for key, g in _groups(trials) for i in range(0, len(g), size)
     ]
-    mine = chunks[index::count]
+    mine = [c for c in chunks[index::count] if not set(c[1]["trial_id"]) <= done_ids]
     with tqdm(
         total=sum(len(c) for _, c in mine),
         unit="trial",
@@ -210,13 +226,15 @@ def run_sweep(
             path = out / "chunks" / f"{first:07d}-{last:07d}.parquet"
             _atomic_write(path, lambda p, t=table: t.to_parquet(p, index=False))
             bar.update(len(rows))
+    table = _wait_for_all(out, trials, count)  # every process: all chunks are in
+    if on_all_done is not None:
+        on_all_done()
     if index != 0:
         return out
-    table = _wait_for_all(out, trials, count)
     _atomic_write(out / "trials.parquet", lambda p: table.to_parquet(p, index=False))
     info = run_info(
         len(trials),
-        len(todo),
+        n_todo,
         time.perf_counter() - t_start,
         program.compile_s if program else None,
         size,

@@ -146,3 +146,65 @@ def test_bad_input_is_one_line_and_exit_2(args, needle):
     assert r.returncode == 2
     assert len(lines) == 1 and lines[0].startswith("hgjax: ") and needle in lines[0], r.stderr
     assert "Traceback" not in r.stderr
+
+
+def _run_cli(args, env=None, timeout=400):
+    full = {**os.environ, **(env or {})}
+    return subprocess.run([sys.executable, "-m", "hgjax.cli", *args], capture_output=True,
+                          text=True, env=full, timeout=timeout)
+
+
+@pytest.mark.parametrize("devices", [2, 4])
+def test_sharding_over_devices_changes_no_trial(runs, tmp_path, devices):
+    _, a, _ = runs
+    (tmp_path / "tiny.toml").write_text(TINY)
+    out = tmp_path / "run"
+    flags = f"--xla_force_host_platform_device_count={devices}"
+    r = _run_cli(["run", str(tmp_path / "tiny.toml"), "--out", str(out), "--chunk-size", "4",
+                  "--no-progress"], env={"XLA_FLAGS": flags})
+    assert r.returncode == 0, r.stderr
+    assert f"devices: {devices}" in r.stdout
+    pd.testing.assert_frame_equal(pd.read_parquet(a / "trials.parquet"),
+                                  pd.read_parquet(out / "trials.parquet"))
+
+
+STUDY = """
+name = "small_study"
+seed = 3
+[defaults]
+trials = 4
+controllers = ["convex", "switching"]
+step_sizes_mm = [2, 4]
+[[experiment]]
+id = "sphere"
+objects = ["sphere"]
+orientations_deg = []
+[[experiment]]
+id = "concave_cube"
+objects = ["concave_cube"]
+orientations_deg = [0, 30]
+"""
+
+
+@pytest.fixture(scope="module")
+def small_study(runs, tmp_path_factory):
+    out = tmp_path_factory.mktemp("study") / "run"
+    return pd.read_parquet(
+        run_sweep(parse_sweep(STUDY, "study.toml"), out, chunk_size=8, progress=False,
+                  report=False) / "trials.parquet"
+    )
+
+
+def test_controllers_agree_on_the_sphere(small_study):
+    sphere = small_study[small_study["experiment"] == "sphere"]
+    rate = sphere.groupby("controller")["success"].mean()
+    assert abs(rate["switching"] - rate["convex"]) <= 0.25, rate.to_dict()
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "not reproduced: on hgjax's concave cube the convex-only controller escapes the dimples "
+    "onto the parallel flat rims and succeeds as often as the switching one (see report)"))
+def test_switching_beats_convex_on_the_concave_cube(small_study):
+    cube = small_study[small_study["experiment"] == "concave_cube"]
+    rate = cube.groupby("controller")["success"].mean()
+    assert rate["switching"] >= rate["convex"] + 0.2, rate.to_dict()

@@ -208,3 +208,46 @@ def test_switching_beats_convex_on_the_concave_cube(small_study):
     cube = small_study[small_study["experiment"] == "concave_cube"]
     rate = cube.groupby("controller")["success"].mean()
     assert rate["switching"] >= rate["convex"] + 0.2, rate.to_dict()
+
+
+def _random_sweep(trials: int, steps: str) -> str:
+    return f"""
+name = "fuzz"
+seed = 11
+[defaults]
+trials = {trials}
+controllers = ["convex", "switching"]
+step_sizes_mm = {steps}
+pose = "random"
+position_sd_mm = 3.0
+[sensing]
+noise_deg = 5.0
+[[experiment]]
+id = "all"
+objects = ["sphere", "cube", "concave_cube", "capped_cylinder"]
+"""
+
+
+def _assert_finite_and_classified(table):
+    # orientation_deg and perturb_deg are NaN by design for random poses: check the results.
+    numeric = table.select_dtypes("number").drop(columns=["orientation_deg", "perturb_deg"])
+    assert numeric.notna().all().all() and (abs(numeric) < float("inf")).all().all()
+    assert table["outcome"].isin(
+        ["done", "timeout_equilibrium", "timeout_cycling", "lost_contact", "unreachable",
+         "nonfinite"]).all()
+    assert (table["success"] == (table["outcome"] == "done")).all()
+
+
+def test_random_poses_and_noisy_normals_stay_finite(small_study, tmp_path):
+    out = run_sweep(parse_sweep(_random_sweep(2, "[2, 7]"), "fuzz.toml"), tmp_path / "run",
+                    chunk_size=8, progress=False, report=False)
+    _assert_finite_and_classified(pd.read_parquet(out / "trials.parquet"))
+
+
+@pytest.mark.slow
+def test_thousands_of_random_trials_stay_finite(tmp_path):
+    out = run_sweep(parse_sweep(_random_sweep(100, "[1, 3, 5, 8]"), "fuzz.toml"),
+                    tmp_path / "run", chunk_size=400, progress=False, report=False)
+    table = pd.read_parquet(out / "trials.parquet")
+    assert len(table) == 3200
+    _assert_finite_and_classified(table)

@@ -121,5 +121,3 @@ def quat_to_mat(q: jnp.ndarray) -> jnp.ndarray:
         ]
     )
 
-
-cast_jit = jax.jit(cast)

@@ -242,7 +242,11 @@ class Record(NamedTuple):
 
 
 def trace(hand: Hand, tris: Triangles, inputs: TrialInputs, params: ControllerParams, probes: int):
-    """A trial with its whole per-probe record: (Result, Record), record index 0 = first touch."""
+    """A trial with its whole per-probe record: (Result, Record), record index 0 = first touch.
+
+    `probes` must be at least `max_probes(params)` for the trial to finish inside the
+    record; a trial still running at the end has no outcome of its own (status RUNNING).
+    """
 
     def snap(s: Trial):
         f_n, m_n = controller.net_wrench(s.x, s.n)

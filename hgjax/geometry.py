@@ -121,3 +121,7 @@ def quat_to_mat(q: jnp.ndarray) -> jnp.ndarray:
         ]
     )
 
+
+
+cast_jit = jax.jit(cast)
+"""`cast`, compiled once per shape (what the tests and one-off casts use)."""

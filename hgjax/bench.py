@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 from hgjax import kinematics
-from hgjax.runner import Program, base_params, result_columns, trial_inputs
+from hgjax.runner import TRIANGLE_BUCKET, Program, base_params, result_columns, trial_inputs
 from hgjax.sweep import expand, load_sweep
 
 PAPER = Path(__file__).resolve().parent.parent / "sweeps" / "paper.toml"
@@ -118,7 +118,7 @@ def run_hgjax(rows: pd.DataFrame, device, batch: int | None = None, pad: int | N
     scene = build_scene("concave_cube")
     with jax.default_device(device):
         hand = kinematics.make_hand()
-        tris = scene.triangles(pad_to=pad or -(-len(scene.mesh.faces) // 512) * 512)
+        tris = scene.triangles(pad_to=pad or -(-len(scene.mesh.faces) // TRIANGLE_BUCKET) * TRIANGLE_BUCKET)
         size = batch or len(rows)
         chunks = [rows.iloc[i : i + size] for i in range(0, len(rows), size)]
         inputs = [trial_inputs(c, size) for c in chunks]

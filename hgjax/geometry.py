@@ -34,8 +34,10 @@ def triangles_from_mesh(vertices, faces, pad_to: int | None = None, dtype=np.flo
     """
     v = np.asarray(vertices, np.float64)[np.asarray(faces)]
     v0, e1, e2 = v[:, 0], v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]
-    normal = np.cross(e1, e2)
-    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    cross = np.cross(e1, e2)
+    norm = np.linalg.norm(cross, axis=1, keepdims=True)
+    # A zero-area triangle (no ray can hit it) gets a zero normal rather than NaN.
+    normal = np.divide(cross, norm, out=np.zeros_like(cross), where=norm > 0)
     arrays = [v0, e1, e2, normal]
     if pad_to is not None:
         if pad_to < len(v0):

@@ -325,21 +325,3 @@ def summary(mesh: trimesh.Trimesh) -> dict:
         "bbox_max": [float(x) for x in mesh.bounds[1]],
         "bodies": int(len(mesh.split(only_watertight=False))),
     }
-
-
-def triangle_arrays(mesh: trimesh.Trimesh) -> dict[str, np.ndarray]:
-    """Per-triangle arrays in the form the ray caster uses (float64, metres).
-
-    Returns:
-        dict with `v0` (T, 3) first vertex, `e1` (T, 3) = v1 - v0, `e2` (T, 3) = v2 - v0,
-        and `normal` (T, 3) unit outward normal, cross(e1, e2) normalised; a zero-area
-        triangle (which no ray can hit) gets a zero normal rather than NaN.
-    """
-    corners = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces)]
-    v0 = corners[:, 0]
-    e1 = corners[:, 1] - v0
-    e2 = corners[:, 2] - v0
-    cross = np.cross(e1, e2)
-    norm = np.linalg.norm(cross, axis=1, keepdims=True)
-    normal = np.divide(cross, norm, out=np.zeros_like(cross), where=norm > 0)
-    return {"v0": v0, "e1": e1, "e2": e2, "normal": normal}

@@ -8,6 +8,7 @@ import pytest
 import trimesh
 
 import scenes.objects as objects
+from hgjax import geometry
 from hgjax.errors import UserError
 
 
@@ -243,9 +244,10 @@ def test_summary_keys_and_types():
 
 
 @pytest.mark.parametrize("name", objects.OBJECT_NAMES)
-def test_triangle_arrays_are_unit_outward(name):
+def test_ray_caster_triangles_are_unit_outward(name):
     mesh = objects.load_object(name)
-    tri = objects.triangle_arrays(mesh)
+    tri = geometry.triangles_from_mesh(mesh.vertices, mesh.faces, dtype=np.float64)._asdict()
+    tri = {key: np.asarray(value) for key, value in tri.items()}
     n = len(mesh.faces)
     for key in ("v0", "e1", "e2", "normal"):
         assert tri[key].shape == (n, 3) and tri[key].dtype == np.float64

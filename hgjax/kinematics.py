@@ -23,6 +23,8 @@ from hgjax import scene
 IK_ITERATIONS = 8
 PITCH_WEIGHT = 0.02
 """Metres per radian of distal pitch error, when IK also holds the fingertip's axis."""
+IK_UNROLL = 1
+"""IK iterations unrolled per loop trip of `lax.scan` (True: all)."""
 IK_DAMPING = 1e-3
 """λ of damped least squares (m): keeps the step finite near singular poses."""
 
@@ -55,6 +57,10 @@ def _data(hand: Hand, q: jnp.ndarray) -> mjx.Data:
     return mjx.com_pos(hand.model, mjx.kinematics(hand.model, d))
 
 
+def _points(hand: Hand, d: mjx.Data) -> jnp.ndarray:
+    return jnp.concatenate([d.xpos[hand.link_body], d.site_xpos[hand.tip_site][:, None]], axis=1)
+
+
 def fingertips(hand: Hand, q: jnp.ndarray) -> jnp.ndarray:
     """Fingertip positions (k, 3), m, at joint angles q (nq,)."""
     return _data(hand, q).site_xpos[hand.tip_site]
@@ -62,13 +68,40 @@ def fingertips(hand: Hand, q: jnp.ndarray) -> jnp.ndarray:
 
 def link_points(hand: Hand, q: jnp.ndarray) -> jnp.ndarray:
     """Each finger's chain of joint centres and tip (k, 4, 3): MCP, PIP, DIP, tip."""
-    d = _data(hand, q)
-    return jnp.concatenate([d.xpos[hand.link_body], d.site_xpos[hand.tip_site][:, None]], axis=1)
+    return _points(hand, _data(hand, q))
 
 
-def ik(
-    hand: Hand, q0: jnp.ndarray, targets: jnp.ndarray, pitch=None
-) -> tuple[jnp.ndarray, jnp.ndarray]:
+def spd_solve(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
+    """x with a x = b, for a small symmetric positive definite a (n, n): Cholesky, unrolled.
+
+    Plain arithmetic, so it fuses with the rest of an IK step instead of becoming a
+    LAPACK or cuSOLVER call per finger per iteration.
+    """
+    n = a.shape[-1]
+    low = [[None] * n for _ in range(n)]
+    for j in range(n):
+        d = jnp.sqrt(a[j, j] - sum(low[j][m] ** 2 for m in range(j)))
+        low[j][j] = d
+        for i in range(j + 1, n):
+            low[i][j] = (a[i, j] - sum(low[i][m] * low[j][m] for m in range(j))) / d
+    y = [None] * n
+    for i in range(n):
+        y[i] = (b[i] - sum(low[i][m] * y[m] for m in range(i))) / low[i][i]
+    x = [None] * n
+    for i in reversed(range(n)):
+        x[i] = (y[i] - sum(low[m][i] * x[m] for m in range(i + 1, n))) / low[i][i]
+    return jnp.stack(x)
+
+
+class Reach(NamedTuple):
+    """Where IK left the fingers."""
+
+    q: jnp.ndarray  # (nq,) joint angles within the limits, rad
+    points: jnp.ndarray  # (k, 4, 3) `link_points` at q
+    err: jnp.ndarray  # (k,) remaining tip distance to target, m
+
+
+def ik(hand: Hand, q0: jnp.ndarray, targets: jnp.ndarray, pitch=None, pitch_weight=None) -> Reach:
     """Joint angles that put each fingertip on its target.
 
     Args:
@@ -77,32 +110,41 @@ def ik(
       pitch: optional (k,) target of each finger's distal flexion angle, MCP + PIP + DIP
         (rad; pi/2 points the fingertip straight at the other finger). The finger's
         redundant DoF then holds the fingertip's axis, as a poking finger does.
+      pitch_weight: metres per radian of pitch error (default `PITCH_WEIGHT`); may be
+        traced, and 0 is exactly IK without a pitch target (the zero row drops out of
+        the damped least squares).
 
-    Returns:
-      q: (nq,) within the joint limits; err: (k,) remaining tip distance to target, m.
+    One `mjx.kinematics` per iteration, `IK_ITERATIONS` + 1 in all: the last measures
+    where the fingers ended and takes no step. A single kinematics call site keeps the
+    compiled program small wherever IK is used.
     """
-    k = targets.shape[0]
-    n = scene.DOFS_PER_FINGER
+    k, n = targets.shape[0], scene.DOFS_PER_FINGER
+    dtype = q0.dtype
+    if pitch is not None:
+        w = jnp.asarray(PITCH_WEIGHT if pitch_weight is None else pitch_weight, dtype)
+        row = w * jnp.array([0.0, 1.0, 1.0, 1.0], dtype)
+    # Limits in q's dtype: float64 limits would promote a float32 carry (x64 on).
+    lower, upper = hand.lower.astype(dtype), hand.upper.astype(dtype)
 
-    def body(q, _):
+    def body(carry, last):
+        q, _ = carry
         d = _data(hand, q)
-        tips = d.site_xpos[hand.tip_site]
+        pts = _points(hand, d).astype(dtype)
         dq = []
         for i in range(k):
-            jacp, _ = mjx.jac(hand.model, d, tips[i], hand.link_body[i, 2])
-            J = jacp[i * n : (i + 1) * n].T  # (3, n): this finger's dofs only
-            e = targets[i] - tips[i]
+            tip = pts[i, -1]
+            jacp, _ = mjx.jac(hand.model, d, tip, hand.link_body[i, 2])
+            J = jacp[i * n : (i + 1) * n].T.astype(dtype)  # (3, n): this finger's dofs only
+            e = targets[i] - tip
             if pitch is not None:
-                row = jnp.array([[0.0, 1.0, 1.0, 1.0]], J.dtype)
-                J = jnp.concatenate([J, row * PITCH_WEIGHT])
-                e = jnp.append(e, PITCH_WEIGHT * (pitch[i] - jnp.sum(q[i * n + 1 : (i + 1) * n])))
-            A = J @ J.T + IK_DAMPING**2 * jnp.eye(J.shape[0], dtype=J.dtype)
-            dq.append(J.T @ jnp.linalg.solve(A, e.astype(J.dtype)))
-        # Limits in q's dtype: float64 limits would promote a float32 carry (x64 on).
-        lower, upper = hand.lower.astype(q.dtype), hand.upper.astype(q.dtype)
-        q = jnp.clip(q + jnp.concatenate(dq).astype(q.dtype), lower, upper)
-        return q, None
+                J = jnp.concatenate([J, row[None]])
+                e = jnp.append(e, w * (pitch[i] - jnp.sum(q[i * n + 1 : (i + 1) * n])))
+            A = J @ J.T + IK_DAMPING**2 * jnp.eye(J.shape[0], dtype=dtype)
+            dq.append(J.T @ spd_solve(A, e))
+        q_next = jnp.clip(q + jnp.concatenate(dq), lower, upper)
+        return (jnp.where(last, q, q_next), pts), None
 
-    q, _ = jax.lax.scan(body, q0, None, length=IK_ITERATIONS)
-    err = jnp.linalg.norm(fingertips(hand, q) - targets, axis=-1)
-    return q, err
+    lasts = jnp.arange(IK_ITERATIONS + 1) == IK_ITERATIONS
+    zeros = jnp.zeros((k, hand.link_body.shape[1] + 1, 3), dtype)
+    (q, pts), _ = jax.lax.scan(body, (q0, zeros), lasts, unroll=IK_UNROLL)
+    return Reach(q=q, points=pts, err=jnp.linalg.norm(pts[:, -1] - targets, axis=-1))

@@ -15,13 +15,14 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 from hgjax import geometry, kinematics
 from hgjax.geometry import Triangles
-from hgjax.kinematics import Hand
+from hgjax.kinematics import PITCH_WEIGHT, Hand
 from hgjax.params import ControllerParams
-from hgjax.scene import APPROACH_STAGES, DOFS_PER_FINGER, open_pose
+from hgjax.scene import APPROACH_STAGES, DOFS_PER_FINGER, open_points, open_pose
 
 
 class Pose(NamedTuple):
@@ -51,28 +52,25 @@ def _unit(v):
     return jnp.where(norm > 1e-12, v / jnp.where(norm > 1e-12, norm, 1.0), 0.0), norm[..., 0]
 
 
-def links_clear(hand: Hand, tris: Triangles, pose: Pose, q, params: ControllerParams):
+def links_clear(tris: Triangles, pose: Pose, points, params: ControllerParams):
     """Per finger (k,): no link centre line (MCP→PIP→DIP→tip) passes through the object.
 
-    The last `link_margin` of the distal segment is left out: that end touches.
+    `points` (k, 4, 3) are the fingers' `kinematics.link_points`. The last `link_margin`
+    of the distal segment is left out: that end touches.
     """
-    pts = kinematics.link_points(hand, q)  # (k, 4, 3)
-    a, b = pts[:, :-1].reshape(-1, 3), pts[:, 1:].reshape(-1, 3)
+    a, b = points[:, :-1].reshape(-1, 3), points[:, 1:].reshape(-1, 3)
     direction, length = _unit(b - a)
     last = (jnp.arange(a.shape[0]) % 3) == 2
     length = jnp.where(last, jnp.maximum(length - params.link_margin, 0.0), length)
     hit = _cast(tris, pose, a, direction, length).hit
-    return ~jnp.any(hit.reshape(pts.shape[0], 3), axis=1)
+    return ~jnp.any(hit.reshape(points.shape[0], 3), axis=1)
 
 
-def _reach(hand, tris, pose, q, target, want, params):
-    """IK to the targets of the fingers in `want`; per-finger success and the new q."""
-    q_new, err = kinematics.ik(hand, q, target)
-    ok = want & (err < params.ik_tol)
-    keep = jnp.repeat(ok, DOFS_PER_FINGER)
-    q_new = jnp.where(keep, q_new, q)
-    ok = ok & links_clear(hand, tris, pose, q_new, params)
-    return ok, jnp.where(jnp.repeat(ok, DOFS_PER_FINGER), q_new, q)
+def _accept(tris, pose, q, reach: kinematics.Reach, want, params):
+    """Per-finger success of an IK `reach` for the fingers in `want`, and the new q:
+    the tip on its target within `ik_tol` and the links clear; a failed finger keeps q."""
+    ok = want & (reach.err < params.ik_tol) & links_clear(tris, pose, reach.points, params)
+    return ok, jnp.where(jnp.repeat(ok, DOFS_PER_FINGER), reach.q, q)
 
 
 def probe(hand: Hand, tris: Triangles, pose: Pose, q, x, n, dx, move, params: ControllerParams):
@@ -105,7 +103,8 @@ def probe(hand: Hand, tris: Triangles, pose: Pose, q, x, n, dx, move, params: Co
     path = params.clearance + jnp.where(
         first_b, blocked.dist, t_len + jnp.where(first_a, a.dist, missed)
     )
-    ok, q_new = _reach(hand, tris, pose, q, jnp.where(touched[:, None], x_new, x), touched, params)
+    reach = kinematics.ik(hand, q, jnp.where(touched[:, None], x_new, x))
+    ok, q_new = _accept(tris, pose, q, reach, touched, params)
     return Touch(
         ok=ok,
         x=jnp.where(ok[:, None], x_new, x),
@@ -121,21 +120,31 @@ def first_touch(hand: Hand, tris: Triangles, pose: Pose, params: ControllerParam
 
     Each fingertip moves in a straight line from its open position toward the other
     finger (`scene.OPEN_TIP`); the touch is that line's first hit with the mesh. IK
-    follows the line in `APPROACH_STAGES` waypoints from the open pose.
+    follows the line in `APPROACH_STAGES` waypoints from the open pose, the distal link
+    held along the line, then settles the tip on the touch without that hold.
 
     Returns a `Touch` (`ok` false for a finger that met nothing, or whose touch is out
     of reach) and whether the open hand is clear of the object.
     """
     dtype = tris.v0.dtype
     q0 = jnp.asarray(open_pose(), dtype)
-    start = kinematics.fingertips(hand, q0)  # (k, 3)
+    open_pts = jnp.asarray(open_points(), dtype)  # (k, 4, 3)
+    start = open_pts[:, -1]
     direction, length = _unit(start * jnp.array([-1.0, 0.0, 0.0], dtype))  # toward x = 0
     hit = _cast(tris, pose, start, direction, length)
     x = jnp.where(hit.hit[:, None], start + hit.dist[:, None] * direction, start)
-    q = q0
     pitch = jnp.full(x.shape[:1], jnp.pi / 2, dtype)  # fingertip axis along the closing line
-    for j in range(1, APPROACH_STAGES + 1):
-        q, _ = kinematics.ik(hand, q, start + (j / APPROACH_STAGES) * (x - start), pitch)
-    ok, q = _reach(hand, tris, pose, q, x, hit.hit, params)
+    frac = jnp.arange(1, APPROACH_STAGES + 1, dtype=dtype) / APPROACH_STAGES
+    targets = jnp.concatenate([start + frac[:, None, None] * (x - start), x[None]])
+    weights = jnp.append(jnp.full(APPROACH_STAGES, PITCH_WEIGHT, dtype), 0.0)
+
+    def stage(q, waypoint):
+        target, weight = waypoint
+        reach = kinematics.ik(hand, q, target, pitch, weight)
+        return reach.q, reach
+
+    _, stages = jax.lax.scan(stage, q0, (targets, weights))
+    last = jax.tree.map(lambda a: a[-1], stages)
+    ok, q = _accept(tris, pose, stages.q[-2], last, hit.hit, params)
     touch = Touch(ok=ok, x=x, n=hit.normal, q=q, path=hit.dist, reach_failed=hit.hit & ~ok)
-    return touch, jnp.all(links_clear(hand, tris, pose, q0, params))
+    return touch, jnp.all(links_clear(tris, pose, open_pts, params))

@@ -69,6 +69,17 @@ def open_pose() -> np.ndarray:
 
 
 @functools.cache
+def open_points() -> np.ndarray:
+    """Each finger's MCP, PIP, DIP and tip (k, 4, 3) in the open hand (MuJoCo C), m."""
+    m = hand_model()
+    d = mujoco.MjData(m)
+    info = hand_info(m)
+    d.qpos[:] = open_pose()
+    mujoco.mj_kinematics(m, d)
+    return np.concatenate([d.xpos[info.link_body], d.site_xpos[info.tip_site][:, None]], axis=1)
+
+
+@functools.cache
 def hand_model() -> mujoco.MjModel:
     """The hand alone: 8 hinge DoFs; q = 0 is straight fingers (see `open_pose`)."""
     return mujoco.MjModel.from_xml_path(str(HAND_XML))

@@ -167,6 +167,25 @@ def test_kinematics_and_jacobian_match_mujoco_c(hand, hand_c):
     assert_tree_close(got, {k: np.stack(v) for k, v in want.items()}, "kinematics", atol=POS_TOL)
 
 
+@pytest.mark.parametrize("n", [3, 4])
+def test_spd_solve_equals_lapack(n):
+    """The unrolled Cholesky of IK against LAPACK on damped J Jᵀ systems like IK's: equal
+    in float64, and in float32 within Cholesky's forward error bound, n² κ(A) ε."""
+    rng = np.random.default_rng(n)
+    for _ in range(20):
+        J = rng.normal(scale=rng.uniform(1e-3, 0.1), size=(n, 4))
+        A = J @ J.T + kinematics.IK_DAMPING**2 * np.eye(n)
+        b = rng.normal(size=n)
+        x = np.linalg.solve(A, b)
+        with jax.enable_x64(True):
+            got = kinematics.spd_solve(jnp.asarray(A, jnp.float64), jnp.asarray(b, jnp.float64))
+        np.testing.assert_allclose(got, x, rtol=1e-8, atol=1e-10 * np.abs(x).max())
+        A32, b32 = jnp.asarray(A, jnp.float32), jnp.asarray(b, jnp.float32)
+        err = np.linalg.norm(np.asarray(kinematics.spd_solve(A32, b32), float) - x)
+        bound = n**2 * np.linalg.cond(A) * np.finfo(np.float32).eps * np.linalg.norm(x)
+        assert err <= bound, (err, bound)
+
+
 def test_ik_reaches_reachable_targets_within_limits(hand, hand_c):
     """Targets are MuJoCo C's fingertips at random joint angles (so reachable).
 
@@ -185,8 +204,8 @@ def test_ik_reaches_reachable_targets_within_limits(hand, hand_c):
     targets = np.stack([_c_kinematics(model, qi).site_xpos[info.tip_site] for qi in q_true])
 
     ik = jax.jit(jax.vmap(lambda q0, x: kinematics.ik(hand, q0, x)))
-    q, err = ik(jnp.asarray(q0, jnp.float32), jnp.asarray(targets, jnp.float32))
-    q, err = np.asarray(q, np.float64), np.asarray(err)
+    reach = ik(jnp.asarray(q0, jnp.float32), jnp.asarray(targets, jnp.float32))
+    q, err = np.asarray(reach.q, np.float64), np.asarray(reach.err)
     assert (err < params.ik_tol).all(), f"worst IK error {err.max():.2e} m"
     lower, upper = info.lower.astype(np.float32), info.upper.astype(np.float32)
     assert (q >= lower).all() and (q <= upper).all()
@@ -194,6 +213,10 @@ def test_ik_reaches_reachable_targets_within_limits(hand, hand_c):
     # The error IK reports is the truth, by MuJoCo C.
     reached = np.stack([_c_kinematics(model, qi).site_xpos[info.tip_site] for qi in q])
     np.testing.assert_allclose(np.linalg.norm(reached - targets, axis=-1), err, atol=POS_TOL)
+    # So are the link points it returns for the link checks.
+    links = np.stack([_c_kinematics(model, qi).xpos[info.link_body] for qi in q])
+    np.testing.assert_allclose(reach.points[:, :, :-1], links, atol=POS_TOL)
+    np.testing.assert_allclose(reach.points[:, :, -1], reached, atol=POS_TOL)
 
 
 # --------------------------------------------------------------------------- mjx.ray

@@ -55,6 +55,28 @@ class Hit(NamedTuple):
     normal: jnp.ndarray  # (R, 3) outward normal of the hit triangle (0 where no hit)
 
 
+def _nearest_one_pass(t):
+    """Per row of t (R, T): the smallest t and the lowest index attaining it, in one pass
+    over the triangles (a variadic reduce; what GPUs run best)."""
+
+    def nearer(a, b):
+        (ta, ia), (tb, ib) = a, b
+        b_first = (tb < ta) | ((tb == ta) & (ib < ia))
+        return jnp.where(b_first, tb, ta), jnp.where(b_first, ib, ia)
+
+    index = jax.lax.broadcasted_iota(jnp.int32, t.shape, 1)
+    init = (jnp.array(jnp.inf, t.dtype), jnp.int32(t.shape[1]))
+    return jax.lax.reduce((t, index), init, nearer, (1,))
+
+
+def _nearest_two_pass(t):
+    """`_nearest_one_pass` as a min, then the first index attaining it: XLA:CPU runs a
+    variadic reduce several times slower, and miscompiled a fused argmin here."""
+    dist = jnp.min(t, axis=1)
+    index = jnp.arange(t.shape[1], dtype=jnp.int32)
+    return dist, jnp.min(jnp.where(t == dist[:, None], index, t.shape[1]), axis=1)
+
+
 def cast(tris: Triangles, origin: jnp.ndarray, direction: jnp.ndarray, length: jnp.ndarray) -> Hit:
     """First intersection of each segment origin + t·direction, 0 < t <= length.
 
@@ -85,10 +107,7 @@ def cast(tris: Triangles, origin: jnp.ndarray, direction: jnp.ndarray, length: j
         ok & (u >= -tol) & (v >= -tol) & (u + v <= 1 + tol) & (t > 1e-9) & (t <= length[:, None])
     )
     t = jnp.where(valid, t, jnp.inf)
-    # min, then the first index attaining it: XLA:CPU miscompiled a fused argmin here.
-    dist = jnp.min(t, axis=1)
-    index = jnp.arange(t.shape[1], dtype=jnp.int32)
-    face = jnp.min(jnp.where(t == dist[:, None], index, t.shape[1]), axis=1)
+    dist, face = jax.lax.platform_dependent(t, cpu=_nearest_two_pass, default=_nearest_one_pass)
     hit = jnp.isfinite(dist)
     face = jnp.where(hit, face, 0)
     return Hit(

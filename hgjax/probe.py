@@ -78,11 +78,18 @@ def probe(hand: Hand, tris: Triangles, pose: Pose, q, x, n, dx, move, params: Co
     start = x + params.clearance * n
     t_dir, t_len = _unit(dx)
     reach = jnp.full(x.shape[:1], params.approach_max, x.dtype)
-    blocked = _cast(tris, pose, start, t_dir, t_len)
-    a = _cast(tris, pose, start + dx, -n, reach)
     depth = params.clearance + t_len  # a step past an edge ends about this far beyond it
     low = start + dx - depth[:, None] * n
-    wrap = _cast(tris, pose, low, -t_dir, t_len + params.clearance)
+    # The translation, the approach and the wrap round an edge, cast together.
+    k = x.shape[0]
+    hits = _cast(
+        tris,
+        pose,
+        jnp.concatenate([start, start + dx, low]),
+        jnp.concatenate([t_dir, -n, -t_dir]),
+        jnp.concatenate([t_len, reach, t_len + params.clearance]),
+    )
+    blocked, a, wrap = (jax.tree.map(lambda v, i=i: v[i * k : (i + 1) * k], hits) for i in range(3))
     # First what the motion ran into, then the approach, then the wrap round an edge.
     first_b = blocked.hit
     first_a = ~first_b & a.hit

@@ -44,6 +44,15 @@ def enable_compilation_cache() -> None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
+DEFAULT_CHUNK = {"cpu": 1024, "gpu": 16384}
+"""Trials per chunk and device when neither the sweep nor the command says: on a GPU a
+probe of 16,384 trials costs about 3 times one of 2,800 (H100), so bigger is faster."""
+
+
+def default_chunk(devices) -> int:
+    return DEFAULT_CHUNK.get(devices[0].platform, DEFAULT_CHUNK["cpu"]) * len(devices)
+
+
 def base_params(sweep: Sweep) -> ControllerParams:
     """The sweep's controller parameters; step size and controller come per trial."""
     return ControllerParams(**sweep.controller, noise_rad=sweep.noise_rad)
@@ -169,7 +178,8 @@ def run_sweep(
     Args:
       sweep: the loaded sweep.
       out: the run directory (created, or continued).
-      chunk_size: trials per batch (default: the sweep's `[run] chunk_size`).
+      chunk_size: trials per batch (default: the sweep's `[run] chunk_size`, else
+        `default_chunk` of the devices).
       progress: show a progress bar over trials on stderr.
       process: (index, count) of this process among several sharing the run
         directory (multi-host); each runs every count-th chunk.
@@ -194,7 +204,7 @@ def run_sweep(
     pad = max(len(s.mesh.faces) for s in scenes.values())
     pad = -(-pad // TRIANGLE_BUCKET) * TRIANGLE_BUCKET
     largest = max(len(g) for _, g in _groups(trials))
-    size = min(chunk_size or sweep.chunk_size, largest)
+    size = min(chunk_size or sweep.chunk_size or default_chunk(devices), largest)
     size = -(-size // len(devices)) * len(devices)
     hand = kinematics.make_hand()
     params = base_params(sweep)

@@ -22,7 +22,7 @@ A sweep is a TOML file (full reference with examples: `sweeps/README.md`)::
     noise_deg = 0.0               # std of the angular noise on sensed normals, >= 0
 
     [run]
-    chunk_size = 1024             # trials per batched chunk, integer >= 1
+    chunk_size = 4096             # trials per batched chunk, integer >= 1 (default: by device)
     record = 0                    # trials per experiment that keep their whole per-probe record
 
     [[experiment]]                # one or more
@@ -140,7 +140,8 @@ class Sweep:
     controller: dict[str, float]
     """Overrides of `ControllerParams` numeric fields from [controller]."""
     noise_rad: float
-    chunk_size: int
+    chunk_size: int | None
+    """Trials per batch; None: the runner's default for the device (`runner.default_chunk`)."""
     record: int
     text: str
     """The file's exact contents, kept so a run can store the sweep it ran."""
@@ -197,7 +198,11 @@ def parse_sweep(text: str, source: str = "<sweep>", base_dir: str | Path = Path(
         noise_rad=math.radians(
             _check_number(sensing.get("noise_deg", 0.0), f"{source}: [sensing]", "noise_deg")
         ),
-        chunk_size=_check_int(run.get("chunk_size", 1024), f"{source}: [run]", "chunk_size", 1),
+        chunk_size=(
+            _check_int(run["chunk_size"], f"{source}: [run]", "chunk_size", 1)
+            if "chunk_size" in run
+            else None
+        ),
         record=_check_int(run.get("record", 0), f"{source}: [run]", "record", 0),
         text=text,
     )

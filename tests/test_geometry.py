@@ -380,3 +380,21 @@ def _mjx_ray_and_cast_agree(name):
     dist, hit = np.asarray(dist), jax.tree.map(np.asarray, hit)
     np.testing.assert_array_equal(dist >= 0, hit.hit, err_msg="hit")
     np.testing.assert_allclose(dist[hit.hit], hit.dist[hit.hit], rtol=0, atol=1e-5, err_msg="dist")
+
+
+def test_one_pass_and_two_pass_nearest_agree_on_ties():
+    """The GPU's variadic reduce and the CPU's min-then-index pick the same hit: the
+    nearest, and the lowest face index among equally near ones."""
+    rng = np.random.default_rng(0)
+    hits = rng.uniform(size=(64, 500)) < 0.05
+    t = np.where(hits, rng.integers(1, 5, (64, 500)).astype(np.float32), np.inf)
+    t[0] = np.inf  # a ray that hits nothing
+    t = jnp.asarray(t, jnp.float32)
+    one = jax.jit(geometry._nearest_one_pass)(t)
+    two = jax.jit(geometry._nearest_two_pass)(t)
+    dist = np.min(np.asarray(t), axis=1)
+    first = np.argmax(np.asarray(t) == dist[:, None], axis=1)
+    for got in (one, two):
+        np.testing.assert_array_equal(got[0], dist)
+        finite = np.isfinite(dist)
+        np.testing.assert_array_equal(np.asarray(got[1])[finite], first[finite])

@@ -184,7 +184,7 @@ def test_defaults_and_overrides():
     exp = sweep.experiments[0]
     assert (exp.trials, exp.scales, exp.controllers) == (5, (2.0,), ("switching",))
     assert exp.step_sizes_mm == (1.0, 2.0, 4.0) and exp.perturb_deg == 5.0
-    assert (sweep.name, sweep.seed, sweep.chunk_size, sweep.record) == ("x", 0, 1024, 0)
+    assert (sweep.name, sweep.seed, sweep.chunk_size, sweep.record) == ("x", 0, None, 0)
     assert sweep.path is None
 
 

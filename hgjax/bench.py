@@ -118,7 +118,8 @@ def run_hgjax(rows: pd.DataFrame, device, batch: int | None = None, pad: int | N
     scene = build_scene("concave_cube")
     with jax.default_device(device):
         hand = kinematics.make_hand()
-        tris = scene.triangles(pad_to=pad or -(-len(scene.mesh.faces) // TRIANGLE_BUCKET) * TRIANGLE_BUCKET)
+        pad = pad or -(-len(scene.mesh.faces) // TRIANGLE_BUCKET) * TRIANGLE_BUCKET
+        tris = scene.triangles(pad_to=pad)
         size = batch or len(rows)
         chunks = [rows.iloc[i : i + size] for i in range(0, len(rows), size)]
         inputs = [trial_inputs(c, size) for c in chunks]
@@ -192,14 +193,16 @@ def main(args) -> int:
         r["ratio_to_serial"] = r["trials_per_s"] / serial_rate
         comp = "-" if r["compile_s"] is None else f"{r['compile_s']:.1f}"
         print(
-            f"{r['path']:<44} {r['trials']:>6} {r['trials_per_s']:>10.1f} {r['probes_per_s']:>11.0f} "
-            f"{comp:>9} {r['peak_mib']:>9.0f} {r['ratio_to_serial']:>9.1f} {agree:>7.1%}"
+            f"{r['path']:<44} {r['trials']:>6} {r['trials_per_s']:>10.1f} "
+            f"{r['probes_per_s']:>11.0f} {comp:>9} {r['peak_mib']:>9.0f} "
+            f"{r['ratio_to_serial']:>9.1f} {agree:>7.1%}"
         )
     if gpus:
         g = results[-1]
         tests = g["probes_per_s"] * RAYS_PER_PROBE * 4608
         print(
-            f"\nGPU: {tests:.3g} ray-triangle tests/s ({RAYS_PER_PROBE} rays x 4608 triangles a probe);"
+            f"\nGPU: {tests:.3g} ray-triangle tests/s "
+            f"({RAYS_PER_PROBE} rays x 4608 triangles a probe);"
             f" {tests * FLOPS_PER_TEST / H100_FP32_FLOPS:.1%} of the H100's FP32 peak at "
             f"{FLOPS_PER_TEST} flops a test. GPU vs all cores: "
             f"{g['trials_per_s'] / results[1]['trials_per_s']:.0f}x"

@@ -56,14 +56,13 @@ def cmd_scene(args) -> int:
         print(json.dumps(info))
         return 0
     lo, hi = info["bbox_min"], info["bbox_max"]
-    size = " x ".join(f"{(b - a) * 1000:.1f}" for a, b in zip(lo, hi))
+    size = " x ".join(f"{(b - a) * 1000:.1f}" for a, b in zip(lo, hi, strict=True))
     print(f"object      {scene.label} (scale {scene.scale:g})")
     print(f"triangles   {info['triangles']}")
     print(f"watertight  {info['watertight']}  bodies {info['bodies']}")
     print(f"volume      {info['volume'] * 1e6:.3f} cm^3")
-    print(
-        f"hull volume {info['hull_volume'] * 1e6:.3f} cm^3 (ratio {info['volume'] / info['hull_volume']:.3f})"
-    )
+    ratio = info["volume"] / info["hull_volume"]
+    print(f"hull volume {info['hull_volume'] * 1e6:.3f} cm^3 (ratio {ratio:.3f})")
     print(f"bounding box {size} mm")
     print(f"model       {scene.model.nq} hand DoFs, {scene.model.nmesh} mesh, compiled in MuJoCo")
     return 0
@@ -139,8 +138,11 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--json", action="store_true", help="with --plan: as JSON")
     r.add_argument("--chunk-size", type=_positive_int, help="trials per batch")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
-    r.add_argument("--no-report", action="store_true",
-                   help="write the trial table only (build the report later: hgjax report DIR)")
+    r.add_argument(
+        "--no-report",
+        action="store_true",
+        help="write the trial table only (build the report later: hgjax report DIR)",
+    )
     r.add_argument(
         "--distributed",
         action="store_true",

@@ -143,6 +143,5 @@ def quat_to_mat(q: jnp.ndarray) -> jnp.ndarray:
     )
 
 
-
 cast_jit = jax.jit(cast)
 """`cast`, compiled once per shape (what the tests and one-off casts use)."""

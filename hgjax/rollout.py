@@ -268,7 +268,7 @@ def trace(hand: Hand, tris: Triangles, inputs: TrialInputs, params: ControllerPa
 
     s0 = init(hand, tris, inputs, params)
     s, rec = jax.lax.scan(body, s0, None, length=probes)
-    rec = [jnp.concatenate([a[None], b]) for a, b in zip(snap(s0), rec)]
+    rec = [jnp.concatenate([a[None], b]) for a, b in zip(snap(s0), rec, strict=True)]
     return result(s, inputs, params), Record(*rec)
 
 
@@ -283,3 +283,103 @@ def batch(hand: Hand, tris: Triangles, inputs: TrialInputs, params: ControllerPa
 
 
 batch_jit = jax.jit(batch)
+
+SEGMENT = 16
+"""Probes a `pool` steps between looks at which lanes are free."""
+REFILL_FRACTION = 0.25
+"""A `pool` refills its lanes once at least this share of them is free (or none runs)."""
+
+
+def _empty_lanes(hand, tris, inputs, params, lanes: int) -> Trial:
+    """`lanes` Trial states holding no trial (status DONE, so never stepped)."""
+    one = jax.tree.map(lambda a: a[0], inputs)
+    shape = jax.eval_shape(init, hand, tris, one, params)
+
+    def zeros(a):
+        if jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key):
+            data = jax.eval_shape(jax.random.key_data, a)
+            return jax.random.wrap_key_data(jnp.zeros((lanes,) + data.shape, data.dtype))
+        return jnp.zeros((lanes,) + a.shape, a.dtype)
+
+    s = jax.tree.map(zeros, shape)
+    return s._replace(status=jnp.full(lanes, Status.DONE, jnp.int32))
+
+
+def pool(
+    hand: Hand,
+    tris: Triangles,
+    inputs: TrialInputs,
+    params: ControllerParams,
+    lanes: int,
+    segment: int = SEGMENT,
+) -> Result:
+    """`batch` of N trials stepped on `lanes` lanes: a lane whose trial ends takes the next.
+
+    With `batch`, every lane of a batch is stepped until its slowest trial ends; on a
+    device whose cost grows with the lanes (a CPU, a GPU at large batch) the finished
+    ones are paid for. Here lanes are stepped `segment` probes at a time; after each
+    segment, once `REFILL_FRACTION` of the lanes are free, the finished trials' results
+    are written out and the free lanes start the next trials of the queue (their first
+    touch). Each trial still goes init, then step until it ends, exactly as in
+    `simulate`, so the results are those of `batch`.
+    """
+    n = inputs.step_size.shape[0]
+    advance = jax.vmap(lambda i, s: step(hand, tris, i, params, s))
+    start = jax.vmap(lambda i: init(hand, tris, i, params))
+    finish = jax.vmap(lambda s, i: result(s, i, params))
+    take = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)  # noqa: E731
+    one = jax.tree.map(lambda a: a[0], inputs)
+    out = jax.tree.map(
+        lambda a: jnp.zeros((n,) + a.shape, a.dtype),
+        jax.eval_shape(lambda: result(init(hand, tris, one, params), one, params)),
+    )
+
+    def write(out, s, trial, which):
+        """Results of the lanes in `which` into their trials' rows of `out`."""
+        res = finish(s, take(inputs, jnp.maximum(trial, 0)))
+        rows = jnp.where(which & (trial >= 0), trial, n)  # row n: dropped
+        return jax.tree.map(lambda o, r: o.at[rows].set(r, mode="drop"), out, res)
+
+    def refill(carry):
+        s, trial, queued, out = carry
+        free = s.status != Status.RUNNING
+        out = write(out, s, trial, free)
+        cand = queued + jnp.cumsum(free) - 1
+        new = free & (cand < n)
+        trial = jnp.where(new, cand, jnp.where(free, -1, trial))
+        fresh = start(take(inputs, jnp.maximum(trial, 0)))
+        s = jax.tree.map(lambda a, b: jnp.where(_lanes(new, a), a, b), fresh, s)
+        return s, trial, jnp.minimum(queued + jnp.sum(free), n), out
+
+    def run_segment(s, trial):
+        def body(c):
+            s, k = c
+            running = s.status == Status.RUNNING
+            moved = advance(take(inputs, jnp.maximum(trial, 0)), s)
+            return jax.tree.map(lambda a, b: jnp.where(_lanes(running, a), a, b), moved, s), k + 1
+
+        def more(c):
+            return (c[1] < segment) & jnp.any(c[0].status == Status.RUNNING)
+
+        return jax.lax.while_loop(more, body, (s, 0))[0]
+
+    def body(carry):
+        s, trial, queued, out = carry
+        free = s.status != Status.RUNNING
+        need = (queued < n) & ((jnp.mean(free) >= REFILL_FRACTION) | jnp.all(free))
+        s, trial, queued, out = jax.lax.cond(need, refill, lambda c: c, (s, trial, queued, out))
+        return run_segment(s, trial), trial, queued, out
+
+    def more(carry):
+        s, _, queued, _ = carry
+        return (queued < n) | jnp.any(s.status == Status.RUNNING)
+
+    s0 = _empty_lanes(hand, tris, inputs, params, lanes)
+    carry = (s0, jnp.full(lanes, -1, jnp.int32), jnp.int32(0), out)
+    s, trial, _, out = jax.lax.while_loop(more, body, carry)
+    return write(out, s, trial, jnp.ones(lanes, bool))
+
+
+def _lanes(mask, a):
+    """A per-lane mask (L,) broadcast against a per-lane array (L, ...)."""
+    return mask.reshape(mask.shape + (1,) * (a.ndim - 1))

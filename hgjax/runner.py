@@ -111,8 +111,12 @@ def batch_function(devices: list):
     rep, split = NamedSharding(mesh, whole), NamedSharding(mesh, trials)
 
     def place(hand, tris, inputs, params):
-        return (jax.device_put(hand, rep), jax.device_put(tris, rep),
-                jax.device_put(inputs, split), jax.device_put(params, rep))
+        return (
+            jax.device_put(hand, rep),
+            jax.device_put(tris, rep),
+            jax.device_put(inputs, split),
+            jax.device_put(params, rep),
+        )
 
     return jax.jit(sharded), place
 

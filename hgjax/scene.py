@@ -44,28 +44,43 @@ APPROACH_STAGES = 4
 _OPEN_GUESS = np.deg2rad([0.0, -20.0, 60.0, 60.0])
 
 
+def dls_ik(m, d, info, q0, targets, iterations: int, damping: float, pitch=None, weight=0.0):
+    """MuJoCo C damped least squares of the fingertips onto `targets` (k, 3), from q0.
+
+    Each iteration: `mj_kinematics`, `mj_comPos`, then per finger `mj_jac` at its tip
+    and the step Jᵀ (J Jᵀ + damping² I)⁻¹ e on that finger's 4 DoFs; q is clamped to the
+    joint limits. With `pitch` (rad), a row of `weight` m/rad also holds each finger's
+    distal flexion (MCP + PIP + DIP) there. The JAX rollout's `kinematics.ik` is the
+    same iteration in MJX. Returns q (nq,); `d` is left at the last iteration's start.
+    """
+    q = np.array(q0, float)
+    n = DOFS_PER_FINGER
+    jacp = np.zeros((3, m.nv))
+    for _ in range(iterations):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        dq = np.zeros_like(q)
+        for i in range(len(info.tip_site)):
+            tip = d.site_xpos[info.tip_site[i]].copy()
+            mujoco.mj_jac(m, d, jacp, None, tip, info.distal_body[i])
+            J, e = jacp[:, i * n : (i + 1) * n], targets[i] - tip
+            if pitch is not None:
+                J = np.vstack([J, weight * np.array([0.0, 1.0, 1.0, 1.0])])
+                e = np.append(e, weight * (pitch - q[i * n + 1 : (i + 1) * n].sum()))
+            A = J @ J.T + damping**2 * np.eye(len(J))
+            dq[i * n : (i + 1) * n] = J.T @ np.linalg.solve(A, e)
+        q = np.clip(q + dq, info.lower, info.upper)
+    return q
+
+
 @functools.cache
 def open_pose() -> np.ndarray:
     """Joint angles (nq,) of the open hand: IK of `OPEN_TIP` for each finger (MuJoCo C)."""
     m = hand_model()
-    d = mujoco.MjData(m)
-    info = hand_info(m)
-    q = np.tile(_OPEN_GUESS, len(FINGERS))
     targets = np.array([OPEN_TIP * [1 - 2 * i, 1, 1] for i in range(len(FINGERS))])
-    jacp = np.zeros((3, m.nv))
-    for _ in range(50):
-        d.qpos[:] = q
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        for i in range(len(FINGERS)):
-            sl = slice(i * DOFS_PER_FINGER, (i + 1) * DOFS_PER_FINGER)
-            mujoco.mj_jac(m, d, jacp, None, d.site_xpos[info.tip_site[i]], info.distal_body[i])
-            J = jacp[:, sl]
-            q[sl] += J.T @ np.linalg.solve(
-                J @ J.T + 1e-6 * np.eye(3), targets[i] - d.site_xpos[info.tip_site[i]]
-            )
-        q = np.clip(q, info.lower, info.upper)
-    return q
+    q0 = np.tile(_OPEN_GUESS, len(FINGERS))
+    return dls_ik(m, mujoco.MjData(m), hand_info(m), q0, targets, iterations=50, damping=1e-3)
 
 
 @functools.cache

@@ -20,7 +20,15 @@ from hgjax.kinematics import IK_DAMPING, IK_ITERATIONS, PITCH_WEIGHT
 from hgjax.machine import Phase
 from hgjax.params import ControllerParams
 from hgjax.rollout import HISTORY, OUTCOMES, STUCK_FRACTION, noise_key, seed_words
-from hgjax.scene import APPROACH_STAGES, DOFS_PER_FINGER, OBJECT_GROUP, Scene, hand_info, open_pose
+from hgjax.scene import (
+    APPROACH_STAGES,
+    DOFS_PER_FINGER,
+    OBJECT_GROUP,
+    Scene,
+    dls_ik,
+    hand_info,
+    open_pose,
+)
 
 _GROUPS = np.array([g == OBJECT_GROUP for g in range(6)], np.uint8)
 
@@ -46,7 +54,6 @@ class SerialHand:
         self.d = mujoco.MjData(self.m)
         self.info = hand_info(self.m)
         self.k = len(self.info.tip_site)
-        self._jacp = np.zeros((3, self.m.nv))
         self._geom = np.zeros(1, np.int32)
         self._normal = np.zeros(3)
 
@@ -94,24 +101,9 @@ class SerialHand:
         return True, dist, self._normal.copy()
 
     def ik(self, q0, targets, pitch=None):
-        q = np.array(q0, float)
-        n = DOFS_PER_FINGER
-        for _ in range(IK_ITERATIONS):
-            self._kin(q)
-            tips = self.d.site_xpos[self.info.tip_site].copy()
-            dq = np.zeros_like(q)
-            for i in range(self.k):
-                mujoco.mj_jac(self.m, self.d, self._jacp, None, tips[i], self.info.distal_body[i])
-                J = self._jacp[:, i * n : (i + 1) * n]
-                e = targets[i] - tips[i]
-                if pitch is not None:
-                    J = np.vstack([J, PITCH_WEIGHT * np.array([0.0, 1.0, 1.0, 1.0])])
-                    e = np.append(e, PITCH_WEIGHT * (pitch - q[i * n + 1 : (i + 1) * n].sum()))
-                A = J @ J.T + IK_DAMPING**2 * np.eye(len(J))
-                dq[i * n : (i + 1) * n] = J.T @ np.linalg.solve(A, e)
-            q = np.clip(q + dq, self.info.lower, self.info.upper)
-        err = np.linalg.norm(self.fingertips(q) - targets, axis=1)
-        return q, err
+        m, d, info = self.m, self.d, self.info
+        q = dls_ik(m, d, info, q0, targets, IK_ITERATIONS, IK_DAMPING, pitch, PITCH_WEIGHT)
+        return q, np.linalg.norm(self.fingertips(q) - targets, axis=1)
 
     def links_clear(self, q, params: ControllerParams) -> np.ndarray:
         pts = self.link_points(q)
@@ -151,7 +143,8 @@ def _sense(key, n, params: ControllerParams):
 
 
 def _elapsed(path, move, params):
-    return max([p / params.speed + params.dwell for p, m in zip(path, move) if m] + [0.0])
+    times = [p / params.speed + params.dwell for p, m in zip(path, move, strict=True) if m]
+    return max(times + [0.0])
 
 
 def first_touch(hand: SerialHand, params: ControllerParams):

@@ -67,7 +67,8 @@ def test_whole_trials_match_the_serial_reference(traced, name):
         ref = serial.simulate(
             scene, quat[i], np.zeros(3), steps[i], switching[i], i, PARAMS, hand_c
         )
-        where = f"{name} trial {i} ({'switching' if switching[i] else 'convex'}, {steps[i] * 1000:g} mm)"
+        law = "switching" if switching[i] else "convex"
+        where = f"{name} trial {i} ({law}, {steps[i] * 1000:g} mm)"
         assert rollout.OUTCOMES[int(res.outcome[i])] == ref.outcome, where
         assert int(res.n_probes[i]) == ref.n_probes, where
         np.testing.assert_allclose(

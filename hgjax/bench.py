@@ -23,7 +23,14 @@ import numpy as np
 import pandas as pd
 
 from hgjax import kinematics
-from hgjax.runner import TRIANGLE_BUCKET, Program, base_params, result_columns, trial_inputs
+from hgjax.runner import (
+    TRIANGLE_BUCKET,
+    Program,
+    base_params,
+    default_lanes,
+    result_columns,
+    trial_inputs,
+)
 from hgjax.sweep import expand, load_sweep
 
 PAPER = Path(__file__).resolve().parent.parent / "sweeps" / "paper.toml"
@@ -33,6 +40,9 @@ FLOPS_PER_TEST = 40
 """Floating-point operations of one ray–triangle test (two crosses, three dots, compares)."""
 H100_FP32_FLOPS = 67e12
 """NVIDIA H100 SXM peak non-tensor FP32 rate (vendor datasheet)."""
+GPU_POOL_LANES = 4096
+"""Width of the lane pool tried beside the whole-batch GPU run."""
+DEFAULT = object()
 
 
 def concave_cube_trials(n: int | None) -> pd.DataFrame:
@@ -110,8 +120,11 @@ def run_serial(rows: pd.DataFrame, workers: int):
     return table, wall, rss
 
 
-def run_hgjax(rows: pd.DataFrame, device, batch: int | None = None, pad: int | None = None):
-    """Outcomes, wall time after compile, compile time and peak device memory (MiB)."""
+def run_hgjax(rows, device, batch: int | None = None, pad: int | None = None, lanes=DEFAULT):
+    """Outcomes, wall time after compile, compile time and peak device memory (MiB).
+
+    lanes: the lane pool's width (`runner.Program`); by default what `hgjax run` uses.
+    """
     from hgjax.scene import build_scene
 
     params = base_params(load_sweep(PAPER))
@@ -123,7 +136,8 @@ def run_hgjax(rows: pd.DataFrame, device, batch: int | None = None, pad: int | N
         size = batch or len(rows)
         chunks = [rows.iloc[i : i + size] for i in range(0, len(rows), size)]
         inputs = [trial_inputs(c, size) for c in chunks]
-        program = Program([device], hand, tris, inputs[0], params)
+        lanes = default_lanes([device], size) if lanes is DEFAULT else lanes
+        program = Program([device], hand, tris, inputs[0], params, lanes)
         program(hand, tris, inputs[0], params)  # warm: first call moves the constants
         t0 = time.perf_counter()
         cols = [
@@ -177,6 +191,8 @@ def main(args) -> int:
     add("hgjax, CPU", t, w, c, m, len(ref_rows))
     gpus = [d for d in jax.devices() if d.platform == "gpu"]
     if gpus:
+        t, w, c, m = run_hgjax(rows, gpus[0], lanes=GPU_POOL_LANES)
+        add(f"hgjax, GPU, {GPU_POOL_LANES} lanes", t, w, c, m, len(rows))
         t, w, c, m = run_hgjax(rows, gpus[0])
         add(f"hgjax, GPU ({gpus[0].device_kind})", t, w, c, m, len(rows))
 

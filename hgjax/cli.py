@@ -100,11 +100,14 @@ def cmd_run(args) -> int:
         sweep,
         Path(args.out),
         chunk_size=args.chunk_size,
+        lanes=args.lanes,
         progress=not args.no_progress,
         process=process,
+        report=not args.no_report,
     )
     if process[0] == 0:
-        print(f"wrote {out / 'trials.parquet'} and {out / 'report.md'}")
+        report = "" if args.no_report else f" and {out / 'report.md'}"
+        print(f"wrote {out / 'trials.parquet'}{report}")
     return 0
 
 
@@ -137,6 +140,12 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--plan", action="store_true", help="print the experiments and trial counts")
     r.add_argument("--json", action="store_true", help="with --plan: as JSON")
     r.add_argument("--chunk-size", type=_positive_int, help="trials per batch")
+    r.add_argument(
+        "--lanes",
+        type=_positive_int,
+        help="trials stepped at once; a lane whose trial ends takes the chunk's next "
+        "(default: 32 per CPU device for chunks of 128 or more; else the whole chunk)",
+    )
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument(
         "--no-report",

@@ -344,12 +344,12 @@ def pool(
         s, trial, queued, out = carry
         free = s.status != Status.RUNNING
         out = write(out, s, trial, free)
-        cand = queued + jnp.cumsum(free) - 1
+        cand = queued + jnp.cumsum(free, dtype=jnp.int32) - 1
         new = free & (cand < n)
         trial = jnp.where(new, cand, jnp.where(free, -1, trial))
         fresh = start(take(inputs, jnp.maximum(trial, 0)))
         s = jax.tree.map(lambda a, b: jnp.where(_lanes(new, a), a, b), fresh, s)
-        return s, trial, jnp.minimum(queued + jnp.sum(free), n), out
+        return s, trial, jnp.minimum(queued + jnp.sum(free, dtype=jnp.int32), n), out
 
     def run_segment(s, trial):
         def body(c):
@@ -361,7 +361,7 @@ def pool(
         def more(c):
             return (c[1] < segment) & jnp.any(c[0].status == Status.RUNNING)
 
-        return jax.lax.while_loop(more, body, (s, 0))[0]
+        return jax.lax.while_loop(more, body, (s, jnp.int32(0)))[0]
 
     def body(carry):
         s, trial, queued, out = carry

@@ -49,6 +49,24 @@ DEFAULT_CHUNK = {"cpu": 1024, "gpu": 16384}
 probe of 16,384 trials costs about 3 times one of 2,800 (H100), so bigger is faster."""
 
 
+DEFAULT_LANES = {"cpu": 32}
+"""Lanes per device of the lane pool when the command does not say. A platform not
+listed steps each chunk as one batch: on the 2-core CPU a pool of 32 lanes ran 144
+concave-cube trials 2.0× faster than one batch of 144 (PERFORMANCE.md); on a GPU the
+pool has not been measured yet. The pool compiles about 5 s longer on that CPU, so by
+default it steps only chunks of at least `POOL_MIN_CHUNK` lanes' worth of trials."""
+POOL_MIN_CHUNK = 4
+
+
+def default_lanes(devices, chunk: int) -> int | None:
+    """Lanes of the lane pool for a chunk of `chunk` trials on `devices` when the
+    command does not say (None: step the chunk as one batch)."""
+    per = DEFAULT_LANES.get(devices[0].platform)
+    if per is None or chunk < POOL_MIN_CHUNK * per * len(devices):
+        return None
+    return per * len(devices)
+
+
 def default_chunk(devices) -> int:
     return DEFAULT_CHUNK.get(devices[0].platform, DEFAULT_CHUNK["cpu"]) * len(devices)
 
@@ -91,18 +109,23 @@ def result_columns(res: rollout.Result, n: int) -> dict[str, np.ndarray]:
     return cols
 
 
-def batch_function(devices: list):
+def batch_function(devices: list, lanes: int | None = None):
     """The batched rollout over `devices`, and how to place its arguments there.
 
+    lanes: None steps every trial of a chunk at once (`rollout.batch`); a number, a
+    lane pool of that many lanes in all (`rollout.pool`), shared among the devices.
     One device: plain `jit`. Several: `shard_map` over a `Mesh` of the trial axis, each
     device running its own share (its own while loop) on replicated scene data.
     """
+    fn = rollout.batch
+    if lanes is not None:
+        fn = partial(rollout.pool, lanes=max(1, lanes // len(devices)))
     if len(devices) == 1:
-        return jax.jit(rollout.batch), lambda *args: args
+        return jax.jit(fn), lambda *args: args
     mesh = Mesh(np.asarray(devices), ("trials",))
     trials, whole = PartitionSpec("trials"), PartitionSpec()
     sharded = jax.shard_map(
-        rollout.batch,
+        fn,
         mesh=mesh,
         in_specs=(whole, whole, trials, whole),
         out_specs=trials,
@@ -122,11 +145,17 @@ def batch_function(devices: list):
 
 
 class Program:
-    """One compiled rollout for a triangle count and batch size (compile timed apart)."""
+    """One compiled rollout for a triangle count and batch size (compile timed apart).
 
-    def __init__(self, devices, hand, tris, inputs, params):
+    lanes: as in `batch_function`; a pool at least as wide as the chunk is one batch.
+    """
+
+    def __init__(self, devices, hand, tris, inputs, params, lanes: int | None = None):
         t0 = time.perf_counter()
-        fn, self.place = batch_function(devices)
+        if lanes is not None and lanes >= inputs.step_size.shape[0]:
+            lanes = None
+        self.lanes = lanes
+        fn, self.place = batch_function(devices, lanes)
         self.compiled = fn.lower(*self.place(hand, tris, inputs, params)).compile()
         self.compile_s = time.perf_counter() - t0
 
@@ -176,6 +205,7 @@ def run_sweep(
     process: tuple[int, int] = (0, 1),
     report: bool = True,
     on_all_done=None,
+    lanes: int | None = None,
 ) -> Path:
     """Run every trial of `sweep` that `out` lacks, then write the table and report.
 
@@ -190,6 +220,7 @@ def run_sweep(
       report: write summary, statistics, figures and report.md at the end.
       on_all_done: called in every process once every chunk is in (multi-host: leave
         the distributed runtime together, before process 0 writes the results).
+      lanes: lanes of the lane pool that steps each chunk (default: `default_lanes`).
     """
     from tqdm import tqdm
 
@@ -232,7 +263,9 @@ def run_sweep(
             inputs = trial_inputs(rows, size)
             if program is None:
                 bar.set_postfix_str("compiling")
-                program = Program(devices, hand, tris, inputs, params)
+                program = Program(
+                    devices, hand, tris, inputs, params, lanes or default_lanes(devices, size)
+                )
                 bar.set_postfix_str(f"compiled in {program.compile_s:.1f} s")
             res = program(hand, tris, inputs, params)
             table = rows.assign(**result_columns(res, len(rows)))
@@ -254,6 +287,7 @@ def run_sweep(
         size,
         pad,
         devices,
+        program.lanes if program else None,
     )
     _atomic_write(out / "run.json", lambda p: p.write_text(json.dumps(info, indent=2)))
     if sweep.record:
@@ -279,7 +313,7 @@ def _wait_for_all(out: Path, trials: pd.DataFrame, count: int, timeout_s: float 
     return done[list(trials.columns) + [c for c in done.columns if c not in trials.columns]]
 
 
-def run_info(n_trials, n_run, wall_s, compile_s, batch, triangles, devices) -> dict:
+def run_info(n_trials, n_run, wall_s, compile_s, batch, triangles, devices, lanes) -> dict:
     import mujoco
 
     return {
@@ -288,6 +322,7 @@ def run_info(n_trials, n_run, wall_s, compile_s, batch, triangles, devices) -> d
         "wall_s": round(wall_s, 3),
         "compile_s": None if compile_s is None else round(compile_s, 3),
         "batch": batch,
+        "lanes": lanes,
         "triangles_padded": triangles,
         "device": f"{len(devices)} x {devices[0].device_kind}",
         "devices": len(devices),

@@ -92,3 +92,29 @@ def test_rollout_compiles_once_across_objects_and_values():
         )
         jax.block_until_ready(fn(hand, tris, inputs, PARAMS.replace(tau_f=0.2)))
     assert fn._cache_size() == 1
+
+
+def test_lane_pool_gives_every_trial_the_result_of_one_batch():
+    """7 trials on 2 lanes, looked at every 3 probes: refills, trials that end mid-segment
+    and idle lanes at the end all happen; each trial ends as it does in one batch."""
+    hand = kinematics.make_hand()
+    tris = build_scene("concave_cube").triangles(pad_to=PAD, dtype=np.float64)
+    n = 7
+    inputs = rollout.TrialInputs(
+        quat=jnp.asarray(_poses(3, n)),
+        pos=jnp.zeros((n, 3)),
+        step_size=jnp.asarray(np.linspace(0.002, 0.008, n)),
+        switching=jnp.asarray(np.arange(n) % 2 == 1),
+        seed=jnp.asarray(rollout.seed_words(np.arange(n))),
+    )
+    params = PARAMS.replace(t_max=60.0)  # short trials, some of them timeouts
+    one = jax.jit(rollout.batch)(hand, tris, inputs, params)
+    pooled = jax.jit(lambda *a: rollout.pool(*a, lanes=2, segment=3))(hand, tris, inputs, params)
+    assert len(set(np.asarray(one.n_probes))) > 2, "trials should end at different probes"
+    for name in ("outcome", "n_probes", "recoveries"):
+        np.testing.assert_array_equal(getattr(pooled, name), getattr(one, name), err_msg=name)
+    # float64 on both sides; XLA may round the same arithmetic differently in the last
+    # bit in two programs (vectorised or not), so values agree to rounding.
+    for name in ("time_s", "force_residual", "moment_residual", "x", "n"):
+        np.testing.assert_allclose(getattr(pooled, name), getattr(one, name), rtol=1e-12,
+                                   atol=1e-15, err_msg=name)

@@ -1,6 +1,7 @@
 """Running sweeps: chunking changes nothing, a killed run resumes to the same table,
 a run directory refuses another sweep, the report is built from a real run."""
 
+import json
 import os
 import signal
 import subprocess
@@ -55,6 +56,20 @@ def runs(tmp_path_factory):
     a = run_sweep(sweep, root / "chunk3", chunk_size=3, progress=False, report=False)
     b = run_sweep(sweep, root / "chunk8", chunk_size=8, progress=False, report=False)
     return sweep, a, b
+
+
+def test_a_lane_pool_changes_no_outcome(runs, tmp_path):
+    """Chunks of 8 stepped on 3 lanes end as the chunks stepped whole: the same outcome,
+    probes and recoveries; values equal to float32 rounding (two programs may round the
+    same sum differently in the last bit)."""
+    sweep, _, b = runs
+    pooled = run_sweep(sweep, tmp_path / "lanes3", chunk_size=8, lanes=3, progress=False,
+                       report=False)
+    assert json.loads((pooled / "run.json").read_text())["lanes"] == 3
+    tp, tb = pd.read_parquet(pooled / "trials.parquet"), pd.read_parquet(b / "trials.parquet")
+    exact = tb.select_dtypes(exclude="float").columns
+    pd.testing.assert_frame_equal(tp[exact], tb[exact])
+    pd.testing.assert_frame_equal(tp, tb, check_exact=False, rtol=1e-5, atol=1e-7)
 
 
 def test_chunk_size_changes_no_trial(runs):
@@ -161,9 +176,10 @@ def test_sharding_over_devices_changes_no_trial(runs, tmp_path, devices):
     out = tmp_path / "run"
     flags = f"--xla_force_host_platform_device_count={devices}"
     r = _run_cli(["run", str(tmp_path / "tiny.toml"), "--out", str(out), "--chunk-size", "4",
-                  "--no-progress"], env={"XLA_FLAGS": flags})
+                  "--no-progress", "--no-report"], env={"XLA_FLAGS": flags})
     assert r.returncode == 0, r.stderr
     assert f"devices: {devices}" in r.stdout
+    assert not (out / "report.md").exists() and "report.md" not in r.stdout  # --no-report
     pd.testing.assert_frame_equal(pd.read_parquet(a / "trials.parquet"),
                                   pd.read_parquet(out / "trials.parquet"))
 

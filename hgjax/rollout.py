@@ -328,10 +328,10 @@ def pool(
     start = jax.vmap(lambda i: init(hand, tris, i, params))
     finish = jax.vmap(lambda s, i: result(s, i, params))
     take = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)  # noqa: E731
-    one = jax.tree.map(lambda a: a[0], inputs)
+    s0 = _empty_lanes(hand, tris, inputs, params, lanes)
     out = jax.tree.map(
-        lambda a: jnp.zeros((n,) + a.shape, a.dtype),
-        jax.eval_shape(lambda: result(init(hand, tris, one, params), one, params)),
+        lambda a: jnp.zeros((n,) + a.shape[1:], a.dtype),
+        jax.eval_shape(finish, s0, take(inputs, jnp.zeros(lanes, jnp.int32))),
     )
 
     def write(out, s, trial, which):
@@ -374,7 +374,6 @@ def pool(
         s, _, queued, _ = carry
         return (queued < n) | jnp.any(s.status == Status.RUNNING)
 
-    s0 = _empty_lanes(hand, tris, inputs, params, lanes)
     carry = (s0, jnp.full(lanes, -1, jnp.int32), jnp.int32(0), out)
     s, trial, _, out = jax.lax.while_loop(more, body, carry)
     return write(out, s, trial, jnp.ones(lanes, bool))

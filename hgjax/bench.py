@@ -1,8 +1,9 @@
 """`hgjax bench`: the same trials through every path, side by side, in one invocation.
 
 Paths: (1) the serial reference — NumPy controller + MuJoCo C, one trial after another;
-(2) that reference over every CPU core (multiprocessing); (3) hgjax on the CPU; (4) hgjax
-on the GPU when there is one. The trials are the study's concave-cube experiment (or a
+(2) that reference over every CPU core (multiprocessing); (3) hgjax on the CPU, the
+trials as one batch and on a lane pool; (4) hgjax on the GPU when there is one, as one
+batch and on a lane pool. The trials are the study's concave-cube experiment (or a
 fixed, evenly spread subset of it); the CPU references run a fixed subset of those
 trials, since their cost per trial does not depend on how many run. Every path reports
 trials/s and probes/s with compile time apart, peak memory, its ratio to the serial
@@ -24,6 +25,8 @@ import pandas as pd
 
 from hgjax import kinematics
 from hgjax.runner import (
+    DEFAULT_LANES,
+    POOL_MIN_CHUNK,
     TRIANGLE_BUCKET,
     Program,
     base_params,
@@ -187,8 +190,11 @@ def main(args) -> int:
     t, w, m = run_serial(ref_rows, cores)
     add(f"same, multiprocessing ({cores} cores)", t, w, None, m, len(ref_rows))
     cpu = jax.devices("cpu")[0]
-    t, w, c, m = run_hgjax(ref_rows, cpu)
-    add("hgjax, CPU", t, w, c, m, len(ref_rows))
+    t, w, c, m = run_hgjax(ref_rows, cpu, lanes=None)
+    add("hgjax, CPU, one batch", t, w, c, m, len(ref_rows))
+    lanes = max(1, min(DEFAULT_LANES["cpu"], len(ref_rows) // POOL_MIN_CHUNK))
+    t, w, c, m = run_hgjax(ref_rows, cpu, lanes=lanes)
+    add(f"hgjax, CPU, {lanes}-lane pool", t, w, c, m, len(ref_rows))
     gpus = [d for d in jax.devices() if d.platform == "gpu"]
     if gpus:
         t, w, c, m = run_hgjax(rows, gpus[0], lanes=GPU_POOL_LANES)

@@ -27,10 +27,9 @@ from hgjax import kinematics
 from hgjax.runner import (
     DEFAULT_LANES,
     POOL_MIN_CHUNK,
-    TRIANGLE_BUCKET,
     Program,
     base_params,
-    default_lanes,
+    padded,
     result_columns,
     trial_inputs,
 )
@@ -45,7 +44,6 @@ H100_FP32_FLOPS = 67e12
 """NVIDIA H100 SXM peak non-tensor FP32 rate (vendor datasheet)."""
 GPU_POOL_LANES = 4096
 """Width of the lane pool tried beside the whole-batch GPU run."""
-DEFAULT = object()
 
 
 def concave_cube_trials(n: int | None) -> pd.DataFrame:
@@ -123,10 +121,10 @@ def run_serial(rows: pd.DataFrame, workers: int):
     return table, wall, rss
 
 
-def run_hgjax(rows, device, batch: int | None = None, pad: int | None = None, lanes=DEFAULT):
+def run_hgjax(rows, device, batch: int | None = None, pad: int | None = None, lanes=None):
     """Outcomes, wall time after compile, compile time and peak device memory (MiB).
 
-    lanes: the lane pool's width (`runner.Program`); by default what `hgjax run` uses.
+    lanes: the lane pool's width (`runner.Program`); None steps each batch whole.
     """
     from hgjax.scene import build_scene
 
@@ -134,12 +132,10 @@ def run_hgjax(rows, device, batch: int | None = None, pad: int | None = None, la
     scene = build_scene("concave_cube")
     with jax.default_device(device):
         hand = kinematics.make_hand()
-        pad = pad or -(-len(scene.mesh.faces) // TRIANGLE_BUCKET) * TRIANGLE_BUCKET
-        tris = scene.triangles(pad_to=pad)
+        tris = scene.triangles(pad_to=pad or padded(len(scene.mesh.faces)))
         size = batch or len(rows)
         chunks = [rows.iloc[i : i + size] for i in range(0, len(rows), size)]
         inputs = [trial_inputs(c, size) for c in chunks]
-        lanes = default_lanes([device], size) if lanes is DEFAULT else lanes
         program = Program([device], hand, tris, inputs[0], params, lanes)
         program(hand, tris, inputs[0], params)  # warm: first call moves the constants
         t0 = time.perf_counter()
@@ -190,7 +186,7 @@ def main(args) -> int:
     t, w, m = run_serial(ref_rows, cores)
     add(f"same, multiprocessing ({cores} cores)", t, w, None, m, len(ref_rows))
     cpu = jax.devices("cpu")[0]
-    t, w, c, m = run_hgjax(ref_rows, cpu, lanes=None)
+    t, w, c, m = run_hgjax(ref_rows, cpu)
     add("hgjax, CPU, one batch", t, w, c, m, len(ref_rows))
     lanes = max(1, min(DEFAULT_LANES["cpu"], len(ref_rows) // POOL_MIN_CHUNK))
     t, w, c, m = run_hgjax(ref_rows, cpu, lanes=lanes)

@@ -348,7 +348,7 @@ def pool(
         new = free & (cand < n)
         trial = jnp.where(new, cand, jnp.where(free, -1, trial))
         fresh = start(take(inputs, jnp.maximum(trial, 0)))
-        s = jax.tree.map(lambda a, b: jnp.where(_lanes(new, a), a, b), fresh, s)
+        s = _where_lanes(new, fresh, s)
         return s, trial, jnp.minimum(queued + jnp.sum(free, dtype=jnp.int32), n), out
 
     def run_segment(s, trial):
@@ -356,7 +356,7 @@ def pool(
             s, k = c
             running = s.status == Status.RUNNING
             moved = advance(take(inputs, jnp.maximum(trial, 0)), s)
-            return jax.tree.map(lambda a, b: jnp.where(_lanes(running, a), a, b), moved, s), k + 1
+            return _where_lanes(running, moved, s), k + 1
 
         def more(c):
             return (c[1] < segment) & jnp.any(c[0].status == Status.RUNNING)
@@ -379,6 +379,10 @@ def pool(
     return write(out, s, trial, jnp.ones(lanes, bool))
 
 
-def _lanes(mask, a):
-    """A per-lane mask (L,) broadcast against a per-lane array (L, ...)."""
-    return mask.reshape(mask.shape + (1,) * (a.ndim - 1))
+def _where_lanes(mask, a, b):
+    """Per lane (mask (L,)), the lane of pytree a where mask holds, else that of b."""
+
+    def pick(x, y):
+        return jnp.where(mask.reshape(mask.shape + (1,) * (x.ndim - 1)), x, y)
+
+    return jax.tree.map(pick, a, b)

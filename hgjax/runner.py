@@ -36,6 +36,11 @@ TRIANGLE_BUCKET = 512
 """Triangle counts are padded up to a multiple of this, so similar meshes share a program."""
 
 
+def padded(triangles: int) -> int:
+    """A triangle count rounded up to a multiple of `TRIANGLE_BUCKET`."""
+    return -(-triangles // TRIANGLE_BUCKET) * TRIANGLE_BUCKET
+
+
 def enable_compilation_cache() -> None:
     """Keep compiled programs on disk (`$HGJAX_CACHE/xla`): a rerun or a resumed run of
     the same shapes loads its program instead of compiling it again."""
@@ -236,8 +241,7 @@ def run_sweep(
     print(f"devices: {len(devices)} ({devices[0].platform})", flush=True)
 
     scenes = {key: build_scene(*key) for key, _ in _groups(trials)}
-    pad = max(len(s.mesh.faces) for s in scenes.values())
-    pad = -(-pad // TRIANGLE_BUCKET) * TRIANGLE_BUCKET
+    pad = padded(max(len(s.mesh.faces) for s in scenes.values()))
     largest = max(len(g) for _, g in _groups(trials))
     size = min(chunk_size or sweep.chunk_size or default_chunk(devices), largest)
     size = -(-size // len(devices)) * len(devices)

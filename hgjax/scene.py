@@ -91,6 +91,11 @@ def open_points() -> np.ndarray:
     info = hand_info(m)
     d.qpos[:] = open_pose()
     mujoco.mj_kinematics(m, d)
+    return link_points(d, info)
+
+
+def link_points(d: mujoco.MjData, info: HandInfo) -> np.ndarray:
+    """MCP, PIP, DIP and tip (k, 4, 3) of each finger from MuJoCo C kinematics in d, m."""
     return np.concatenate([d.xpos[info.link_body], d.site_xpos[info.tip_site][:, None]], axis=1)
 
 

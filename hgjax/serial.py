@@ -27,6 +27,7 @@ from hgjax.scene import (
     Scene,
     dls_ik,
     hand_info,
+    link_points,
     open_pose,
 )
 
@@ -73,13 +74,7 @@ class SerialHand:
 
     def link_points(self, q) -> np.ndarray:
         self._kin(q)
-        pts = [
-            np.vstack(
-                [self.d.xpos[self.info.link_body[i]], self.d.site_xpos[self.info.tip_site[i]]]
-            )
-            for i in range(self.k)
-        ]
-        return np.array(pts)
+        return link_points(self.d, self.info)
 
     def ray(self, origin, direction, length):
         """(hit, dist, normal) of the segment origin + t·direction, 0 < t <= length."""

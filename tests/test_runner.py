@@ -17,13 +17,16 @@ from hgjax.report import write_report
 from hgjax.runner import run_sweep
 from hgjax.sweep import parse_sweep
 
-TINY = """
-name = "tiny"
-seed = 7
+
+def _sphere_and_concave_cube(name: str, seed: int, trials: int, steps: str, angles: str) -> str:
+    """A sweep of both controllers on the sphere and on the concave cube at `angles`."""
+    return f"""
+name = "{name}"
+seed = {seed}
 [defaults]
-trials = 2
+trials = {trials}
 controllers = ["convex", "switching"]
-step_sizes_mm = [3, 6]
+step_sizes_mm = {steps}
 [[experiment]]
 id = "sphere"
 objects = ["sphere"]
@@ -31,8 +34,11 @@ orientations_deg = []
 [[experiment]]
 id = "concave_cube"
 objects = ["concave_cube"]
-orientations_deg = [15]
+orientations_deg = {angles}
 """
+
+
+TINY = _sphere_and_concave_cube("tiny", seed=7, trials=2, steps="[3, 6]", angles="[15]")
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -184,22 +190,7 @@ def test_sharding_over_devices_changes_no_trial(runs, tmp_path, devices):
                                   pd.read_parquet(out / "trials.parquet"))
 
 
-STUDY = """
-name = "small_study"
-seed = 3
-[defaults]
-trials = 4
-controllers = ["convex", "switching"]
-step_sizes_mm = [2, 4]
-[[experiment]]
-id = "sphere"
-objects = ["sphere"]
-orientations_deg = []
-[[experiment]]
-id = "concave_cube"
-objects = ["concave_cube"]
-orientations_deg = [0, 30]
-"""
+STUDY = _sphere_and_concave_cube("small_study", seed=3, trials=4, steps="[2, 4]", angles="[0, 30]")
 
 
 @pytest.fixture(scope="module")

@@ -2,8 +2,10 @@
 
 The hand is fixed and the object never enters its kinematics, so one MJX model of the
 hand serves every scene. Fingertip targets are reached by damped least squares on each
-finger's 4-DOF chain (`mjx.kinematics` + `mjx.jac`), clamped to the joint limits; a
-target left farther than `ik_tol` is out of reach.
+finger's 4-DOF chain, clamped to the joint limits; a target left farther than `ik_tol`
+is out of reach. Each iteration is one `mjx.kinematics`; the Jacobian comes from the
+joint axes and anchors it computes (every joint of the hand is a hinge), which is what
+`mjx.jac` gives without the centre-of-mass pass (`mjx.com_pos`) it needs.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ class Hand(NamedTuple):
     model: mjx.Model
     tip_site: jnp.ndarray  # (k,) int32
     link_body: jnp.ndarray  # (k, 3) int32: proximal, middle, distal
+    joint: jnp.ndarray  # (k, n) int32: each finger's hinges, in dof order
     lower: jnp.ndarray  # (nq,) rad
     upper: jnp.ndarray  # (nq,) rad
 
@@ -46,6 +49,7 @@ def make_hand() -> Hand:
         model=mjx.put_model(m),
         tip_site=jnp.asarray(info.tip_site),
         link_body=jnp.asarray(info.link_body),
+        joint=jnp.asarray(info.joint),
         lower=jnp.asarray(info.lower),
         upper=jnp.asarray(info.upper),
     )
@@ -53,8 +57,14 @@ def make_hand() -> Hand:
 
 def _data(hand: Hand, q: jnp.ndarray) -> mjx.Data:
     d = mjx.make_data(hand.model).replace(qpos=q.astype(hand.model.qpos0.dtype))
-    # mjx.jac reads the motion dofs that com_pos computes, not kinematics alone.
-    return mjx.com_pos(hand.model, mjx.kinematics(hand.model, d))
+    return mjx.kinematics(hand.model, d)
+
+
+def hinge_jacobian(hand: Hand, d: mjx.Data, finger: int, point: jnp.ndarray) -> jnp.ndarray:
+    """d point / d q (3, n) of a point moving with `finger`'s distal link, over that
+    finger's n hinges: column j is axis_j × (point − anchor_j), from `mjx.kinematics`."""
+    joint = hand.joint[finger]
+    return jnp.cross(d.xaxis[joint], point - d.xanchor[joint]).T
 
 
 def _points(hand: Hand, d: mjx.Data) -> jnp.ndarray:
@@ -133,8 +143,7 @@ def ik(hand: Hand, q0: jnp.ndarray, targets: jnp.ndarray, pitch=None, pitch_weig
         dq = []
         for i in range(k):
             tip = pts[i, -1]
-            jacp, _ = mjx.jac(hand.model, d, tip, hand.link_body[i, 2])
-            J = jacp[i * n : (i + 1) * n].T.astype(dtype)  # (3, n): this finger's dofs only
+            J = hinge_jacobian(hand, d, i, tip).astype(dtype)  # (3, n): this finger's dofs
             e = targets[i] - tip
             if pitch is not None:
                 J = jnp.concatenate([J, row[None]])

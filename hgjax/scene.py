@@ -112,6 +112,7 @@ class HandInfo:
     tip_site: np.ndarray  # (k,) site ids of the fingertips
     link_body: np.ndarray  # (k, 3) body ids of proximal, middle, distal links
     distal_body: np.ndarray  # (k,) body carrying each tip site
+    joint: np.ndarray  # (k, DOFS_PER_FINGER) each finger's joint ids, in dof order
     lower: np.ndarray  # (nq,) joint lower limits, rad
     upper: np.ndarray  # (nq,) joint upper limits, rad
 
@@ -121,10 +122,13 @@ def hand_info(model: mujoco.MjModel) -> HandInfo:
     body = lambda n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n)  # noqa: E731
     links = np.array([[body(b) for b in bodies] for bodies in LINK_BODIES], np.int32)
     hinge = model.jnt_type == mujoco.mjtJoint.mjJNT_HINGE
+    if not hinge.all() or model.nv != len(FINGERS) * DOFS_PER_FINGER:
+        raise ValueError(f"the hand must have {DOFS_PER_FINGER} hinges per finger")
     return HandInfo(
         tip_site=np.array([site(s) for s in TIP_SITES], np.int32),
         link_body=links,
         distal_body=links[:, 2].copy(),
+        joint=np.argsort(model.jnt_dofadr).astype(np.int32).reshape(len(FINGERS), -1),
         lower=model.jnt_range[hinge, 0].copy(),
         upper=model.jnt_range[hinge, 1].copy(),
     )

@@ -127,43 +127,46 @@ def test_concave_cube_volume_is_well_below_its_hull():
 
 
 def test_kinematics_and_jacobian_match_mujoco_c(hand, hand_c):
+    """MJX kinematics, the link points and IK's hinge Jacobian at the fingertips against
+    MuJoCo C (`mj_kinematics`, `mj_comPos`, `mj_jac`). The Jacobian of a tip is zero on
+    the other finger's DoFs, so each finger's own 4 columns are all of it."""
     model, info = hand_c
     q = _random_q(info, 16, seed=0)
+    n = scene.DOFS_PER_FINGER
 
     @jax.jit
     @jax.vmap
     def mjx_side(q):
-        d = mjx.make_data(hand.model).replace(qpos=q)
-        d = mjx.com_pos(hand.model, mjx.kinematics(hand.model, d))
+        d = mjx.kinematics(hand.model, mjx.make_data(hand.model).replace(qpos=q))
         tips = d.site_xpos[hand.tip_site]
-        jac = [mjx.jac(hand.model, d, tips[i], hand.link_body[i, 2]) for i in range(2)]
         return {
             "xpos": d.xpos,
             "xquat": d.xquat,
             "site_xpos": d.site_xpos,
             "fingertips": kinematics.fingertips(hand, q),
             "link_points": kinematics.link_points(hand, q),
-            "jacp": jnp.stack([j[0].T for j in jac]),
-            "jacr": jnp.stack([j[1].T for j in jac]),
+            "jacp": jnp.stack([kinematics.hinge_jacobian(hand, d, i, tips[i]) for i in range(2)]),
         }
 
     got = mjx_side(jnp.asarray(q, jnp.float32))
     want = {key: [] for key in got}
     for qi in q:
         d = _c_kinematics(model, qi)
-        jacp, jacr = np.zeros((2, 3, model.nv)), np.zeros((2, 3, model.nv))
+        mujoco.mj_comPos(model, d)
+        jacp = np.zeros((2, 3, model.nv))
         for i in range(2):
             mujoco.mj_jac(
-                model, d, jacp[i], jacr[i], d.site_xpos[info.tip_site[i]], info.distal_body[i]
+                model, d, jacp[i], None, d.site_xpos[info.tip_site[i]], info.distal_body[i]
             )
+            other = np.delete(jacp[i], np.s_[i * n : (i + 1) * n], axis=1)
+            assert np.all(other == 0)
         tips = d.site_xpos[info.tip_site]
         want["xpos"].append(d.xpos.copy())
         want["xquat"].append(d.xquat.copy())
         want["site_xpos"].append(d.site_xpos.copy())
         want["fingertips"].append(tips)
         want["link_points"].append(np.concatenate([d.xpos[info.link_body], tips[:, None]], axis=1))
-        want["jacp"].append(jacp)
-        want["jacr"].append(jacr)
+        want["jacp"].append(np.stack([jacp[i][:, i * n : (i + 1) * n] for i in range(2)]))
     assert_tree_close(got, {k: np.stack(v) for k, v in want.items()}, "kinematics", atol=POS_TOL)
 
 

@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from hgjax import kinematics
+from hgjax.geometry import stack
 from hgjax.runner import (
     DEFAULT_LANES,
     POOL_MIN_CHUNK,
@@ -132,15 +133,15 @@ def run_hgjax(rows, device, batch: int | None = None, pad: int | None = None, la
     scene = build_scene("concave_cube")
     with jax.default_device(device):
         hand = kinematics.make_hand()
-        tris = scene.triangles(pad_to=pad or padded(len(scene.mesh.faces)))
+        objects = stack([scene.triangles(pad_to=pad or padded(len(scene.mesh.faces)))])
         size = batch or len(rows)
         chunks = [rows.iloc[i : i + size] for i in range(0, len(rows), size)]
         inputs = [trial_inputs(c, size) for c in chunks]
-        program = Program([device], hand, tris, inputs[0], params, lanes)
-        program(hand, tris, inputs[0], params)  # warm: first call moves the constants
+        program = Program([device], hand, objects, inputs[0], params, lanes)
+        program(hand, objects, inputs[0], params)  # warm: first call moves the constants
         t0 = time.perf_counter()
         cols = [
-            result_columns(program(hand, tris, i, params), len(c))
+            result_columns(program(hand, objects, i, params), len(c))
             for c, i in zip(chunks, inputs, strict=True)
         ]
         wall = time.perf_counter() - t0

@@ -46,6 +46,15 @@ def triangles_from_mesh(vertices, faces, pad_to: int | None = None, dtype=np.flo
     return Triangles(*(jnp.asarray(a, dtype) for a in arrays))
 
 
+def stack(meshes) -> Triangles:
+    """Several meshes of one padded triangle count as one `Triangles` of arrays
+    (O, T, ...): what the rollout takes, each trial picking its object by index."""
+    counts = {m.v0.shape[0] for m in meshes}
+    if len(counts) != 1:
+        raise ValueError(f"meshes must be padded to one triangle count, got {sorted(counts)}")
+    return jax.tree.map(lambda *a: jnp.stack(a), *meshes)
+
+
 class Hit(NamedTuple):
     """The first hit of each ray (R rays)."""
 

@@ -4,8 +4,9 @@ A trial: the open hand closes until both fingertips touch the object; then, prob
 after probe, the control law moves the contacts and the state machine follows what
 each probe found, until the grasp is done, a contact is lost for good, or the
 simulated time passes `t_max`. Everything a sweep varies — object pose, step size,
-controller, seed — is a per-trial input, so one compile serves a whole sweep on every
-object whose triangles are padded to the same count.
+controller, seed, the object itself — is a per-trial input: the rollout takes every
+object of a sweep at once (`geometry.stack`, padded to one triangle count) and each
+trial picks its own, so one compile serves a whole sweep and one batch may mix objects.
 """
 
 from __future__ import annotations
@@ -58,6 +59,7 @@ class TrialInputs(NamedTuple):
     step_size: jnp.ndarray  # () m
     switching: jnp.ndarray  # () bool: switching controller, else convex-only
     seed: jnp.ndarray  # (2,) uint32: this trial's 64-bit seed, low word first (sensing noise)
+    obj: jnp.ndarray  # () int32: the trial's object, an index into the rollout's `objects`
 
 
 class Trial(NamedTuple):
@@ -115,6 +117,13 @@ def _pose(inputs: TrialInputs) -> Pose:
     return Pose(rot=quat_to_mat(inputs.quat), pos=inputs.pos)
 
 
+def _mesh(objects: Triangles, inputs: TrialInputs) -> Triangles:
+    """The trial's object out of `objects` (O, T, ...); with one object, no lookup."""
+    if objects.v0.shape[0] == 1:
+        return jax.tree.map(lambda a: a[0], objects)
+    return jax.tree.map(lambda a: a[inputs.obj], objects)
+
+
 def _elapsed(path, move, params):
     """Time of one control step: fingers move together, the slowest sets the pace."""
     return jnp.max(jnp.where(move, path / params.speed + params.dwell, 0.0))
@@ -131,11 +140,15 @@ def _grasped(fingers: Fingers, x, n, params):
     return jnp.all(machine.in_contact(fingers)) & controller.is_done(x, n, params)
 
 
-def init(hand: Hand, tris: Triangles, inputs: TrialInputs, params: ControllerParams) -> Trial:
-    """The trial after the first touch."""
+def init(hand: Hand, objects: Triangles, inputs: TrialInputs, params: ControllerParams) -> Trial:
+    """The trial after the first touch.
+
+    objects: every object a batch may hold, stacked (`geometry.stack`); the trial's is
+    `objects[inputs.obj]`. The same holds for every function below that takes them.
+    """
     params = _trial_params(params, inputs)
     pose = _pose(inputs)
-    touch, clear = first_touch(hand, tris, pose, params)
+    touch, clear = first_touch(hand, _mesh(objects, inputs), pose, params)
     key, sub = jax.random.split(noise_key(inputs.seed))
     n = _sense(sub, touch.n, params)
     k = touch.x.shape[0]
@@ -159,13 +172,13 @@ def init(hand: Hand, tris: Triangles, inputs: TrialInputs, params: ControllerPar
 
 
 def step(
-    hand: Hand, tris: Triangles, inputs: TrialInputs, params: ControllerParams, s: Trial
+    hand: Hand, objects: Triangles, inputs: TrialInputs, params: ControllerParams, s: Trial
 ) -> Trial:
     """One control step: the law, one probe per active finger, the state machine."""
     params = _trial_params(params, inputs)
     dx = machine.command(s.fingers, controller.displacements(s.x, s.n, s.fingers.concave, params))
     move = machine.active(s.fingers)
-    touch = probe(hand, tris, _pose(inputs), s.q, s.x, s.n, dx, move, params)
+    touch = probe(hand, _mesh(objects, inputs), _pose(inputs), s.q, s.x, s.n, dx, move, params)
     key, sub = jax.random.split(s.key)
     n = jnp.where(touch.ok[:, None], _sense(sub, touch.n, params), s.n)
     sigma = controller.curvature_signal(s.x, s.n, touch.x, n)
@@ -218,12 +231,14 @@ def result(s: Trial, inputs: TrialInputs, params: ControllerParams) -> Result:
     )
 
 
-def simulate(hand: Hand, tris: Triangles, inputs: TrialInputs, params: ControllerParams) -> Result:
+def simulate(
+    hand: Hand, objects: Triangles, inputs: TrialInputs, params: ControllerParams
+) -> Result:
     """One whole trial, from the open hand to its outcome."""
-    s = init(hand, tris, inputs, params)
+    s = init(hand, objects, inputs, params)
     s = jax.lax.while_loop(
         lambda s: s.status == Status.RUNNING,
-        lambda s: step(hand, tris, inputs, params, s),
+        lambda s: step(hand, objects, inputs, params, s),
         s,
     )
     return result(s, inputs, params)
@@ -241,7 +256,9 @@ class Record(NamedTuple):
     status: jnp.ndarray  # (P,) int32
 
 
-def trace(hand: Hand, tris: Triangles, inputs: TrialInputs, params: ControllerParams, probes: int):
+def trace(
+    hand: Hand, objects: Triangles, inputs: TrialInputs, params: ControllerParams, probes: int
+):
     """A trial with its whole per-probe record: (Result, Record), record index 0 = first touch.
 
     `probes` must be at least `max_probes(params)` for the trial to finish inside the
@@ -262,11 +279,11 @@ def trace(hand: Hand, tris: Triangles, inputs: TrialInputs, params: ControllerPa
 
     def body(s, _):
         s = jax.lax.cond(
-            s.status == Status.RUNNING, lambda: step(hand, tris, inputs, params, s), lambda: s
+            s.status == Status.RUNNING, lambda: step(hand, objects, inputs, params, s), lambda: s
         )
         return s, snap(s)
 
-    s0 = init(hand, tris, inputs, params)
+    s0 = init(hand, objects, inputs, params)
     s, rec = jax.lax.scan(body, s0, None, length=probes)
     rec = [jnp.concatenate([a[None], b]) for a, b in zip(snap(s0), rec, strict=True)]
     return result(s, inputs, params), Record(*rec)
@@ -277,9 +294,11 @@ def max_probes(params: ControllerParams) -> int:
     return int(params.t_max / params.dwell) + 1
 
 
-def batch(hand: Hand, tris: Triangles, inputs: TrialInputs, params: ControllerParams) -> Result:
+def batch(
+    hand: Hand, objects: Triangles, inputs: TrialInputs, params: ControllerParams
+) -> Result:
     """`simulate` over a batch of trials (leading axis of `inputs`)."""
-    return jax.vmap(simulate, in_axes=(None, None, 0, None))(hand, tris, inputs, params)
+    return jax.vmap(simulate, in_axes=(None, None, 0, None))(hand, objects, inputs, params)
 
 
 batch_jit = jax.jit(batch)
@@ -290,10 +309,10 @@ REFILL_FRACTION = 0.25
 """A `pool` refills its lanes once at least this share of them is free (or none runs)."""
 
 
-def _empty_lanes(hand, tris, inputs, params, lanes: int) -> Trial:
+def _empty_lanes(hand, objects, inputs, params, lanes: int) -> Trial:
     """`lanes` Trial states holding no trial (status DONE, so never stepped)."""
     one = jax.tree.map(lambda a: a[0], inputs)
-    shape = jax.eval_shape(init, hand, tris, one, params)
+    shape = jax.eval_shape(init, hand, objects, one, params)
 
     def zeros(a):
         if jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key):
@@ -307,7 +326,7 @@ def _empty_lanes(hand, tris, inputs, params, lanes: int) -> Trial:
 
 def pool(
     hand: Hand,
-    tris: Triangles,
+    objects: Triangles,
     inputs: TrialInputs,
     params: ControllerParams,
     lanes: int,
@@ -324,11 +343,11 @@ def pool(
     `simulate`, so the results are those of `batch`.
     """
     n = inputs.step_size.shape[0]
-    advance = jax.vmap(lambda i, s: step(hand, tris, i, params, s))
-    start = jax.vmap(lambda i: init(hand, tris, i, params))
+    advance = jax.vmap(lambda i, s: step(hand, objects, i, params, s))
+    start = jax.vmap(lambda i: init(hand, objects, i, params))
     finish = jax.vmap(lambda s, i: result(s, i, params))
     take = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)  # noqa: E731
-    s0 = _empty_lanes(hand, tris, inputs, params, lanes)
+    s0 = _empty_lanes(hand, objects, inputs, params, lanes)
     out = jax.tree.map(
         lambda a: jnp.zeros((n,) + a.shape[1:], a.dtype),
         jax.eval_shape(finish, s0, take(inputs, jnp.zeros(lanes, jnp.int32))),

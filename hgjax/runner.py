@@ -7,8 +7,9 @@ trials that have no chunk yet; a different sweep is refused. Each trial's result
 depends on its own inputs alone, so chunking, batch size, device count and resumption
 change nothing in the table.
 
-Every object of a sweep is padded to the same triangle count and every chunk to the same
-batch size, so the whole sweep runs on one compiled program per process.
+Every object of a sweep is padded to the same triangle count and goes to the rollout in
+one stack, each trial naming its own; every chunk is padded to the same batch size. So
+the whole sweep runs on one compiled program per process, and a chunk mixes objects.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import numpy as np
 import pandas as pd
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from hgjax import __version__, kinematics, rollout
+from hgjax import __version__, geometry, kinematics, rollout
 from hgjax.errors import UserError
 from hgjax.params import ControllerParams
 from hgjax.scene import FINGERS, build_scene
@@ -81,16 +82,34 @@ def base_params(sweep: Sweep) -> ControllerParams:
     return ControllerParams(**sweep.controller, noise_rad=sweep.noise_rad)
 
 
-def trial_inputs(rows: pd.DataFrame, size: int, dtype=np.float32) -> rollout.TrialInputs:
-    """Per-trial inputs of `rows`, padded to `size` by repeating the first row."""
+def object_keys(trials: pd.DataFrame) -> list[tuple[str, float]]:
+    """The sweep's objects, (object_spec, scale), in order of first appearance: the order
+    of the rollout's stack of meshes."""
+    return list(dict.fromkeys(zip(trials["object_spec"], trials["scale"], strict=True)))
+
+
+def trial_inputs(
+    rows: pd.DataFrame, size: int, keys=None, dtype=np.float32
+) -> rollout.TrialInputs:
+    """Per-trial inputs of `rows`, padded to `size` by repeating the first row.
+
+    keys: the `object_keys` of the stack the rollout gets (None: a stack of one).
+    """
     idx = np.concatenate([np.arange(len(rows)), np.zeros(size - len(rows), int)])
     r = rows.iloc[idx]
+    if keys is None:
+        obj = np.zeros(size, np.int32)
+    else:
+        index = {key: i for i, key in enumerate(keys)}
+        pairs = zip(r["object_spec"], r["scale"], strict=True)
+        obj = np.array([index[key] for key in pairs], np.int32)
     return rollout.TrialInputs(
         quat=jnp.asarray(r[["quat_w", "quat_x", "quat_y", "quat_z"]].to_numpy(), dtype),
         pos=jnp.asarray(r[["pos_x", "pos_y", "pos_z"]].to_numpy(), dtype),
         step_size=jnp.asarray(r["step_size_mm"].to_numpy() / 1000.0, dtype),
         switching=jnp.asarray(r["controller"].to_numpy() == "switching"),
         seed=jnp.asarray(rollout.seed_words(r["seed"].to_numpy())),
+        obj=jnp.asarray(obj),
     )
 
 
@@ -138,10 +157,10 @@ def batch_function(devices: list, lanes: int | None = None):
     )
     rep, split = NamedSharding(mesh, whole), NamedSharding(mesh, trials)
 
-    def place(hand, tris, inputs, params):
+    def place(hand, objects, inputs, params):
         return (
             jax.device_put(hand, rep),
-            jax.device_put(tris, rep),
+            jax.device_put(objects, rep),
             jax.device_put(inputs, split),
             jax.device_put(params, rep),
         )
@@ -150,22 +169,22 @@ def batch_function(devices: list, lanes: int | None = None):
 
 
 class Program:
-    """One compiled rollout for a triangle count and batch size (compile timed apart).
+    """One compiled rollout for a stack of objects and a batch size (compile timed apart).
 
     lanes: as in `batch_function`; a pool at least as wide as the chunk is one batch.
     """
 
-    def __init__(self, devices, hand, tris, inputs, params, lanes: int | None = None):
+    def __init__(self, devices, hand, objects, inputs, params, lanes: int | None = None):
         t0 = time.perf_counter()
         if lanes is not None and lanes >= inputs.step_size.shape[0]:
             lanes = None
         self.lanes = lanes
         fn, self.place = batch_function(devices, lanes)
-        self.compiled = fn.lower(*self.place(hand, tris, inputs, params)).compile()
+        self.compiled = fn.lower(*self.place(hand, objects, inputs, params)).compile()
         self.compile_s = time.perf_counter() - t0
 
-    def __call__(self, hand, tris, inputs, params):
-        return jax.block_until_ready(self.compiled(*self.place(hand, tris, inputs, params)))
+    def __call__(self, hand, objects, inputs, params):
+        return jax.block_until_ready(self.compiled(*self.place(hand, objects, inputs, params)))
 
 
 def _atomic_write(path: Path, write) -> None:
@@ -196,10 +215,6 @@ def finished_chunks(out: Path) -> pd.DataFrame:
     if not files:
         return pd.DataFrame()
     return pd.concat([pd.read_parquet(f) for f in files], ignore_index=True)
-
-
-def _groups(trials: pd.DataFrame):
-    return trials.groupby(["object_spec", "scale"], sort=False)
 
 
 def run_sweep(
@@ -240,10 +255,11 @@ def run_sweep(
     devices = jax.local_devices()
     print(f"devices: {len(devices)} ({devices[0].platform})", flush=True)
 
-    scenes = {key: build_scene(*key) for key, _ in _groups(trials)}
+    keys = object_keys(trials)
+    scenes = {key: build_scene(*key) for key in keys}
     pad = padded(max(len(s.mesh.faces) for s in scenes.values()))
-    largest = max(len(g) for _, g in _groups(trials))
-    size = min(chunk_size or sweep.chunk_size or default_chunk(devices), largest)
+    objects = geometry.stack([scenes[key].triangles(pad_to=pad) for key in keys])
+    size = min(chunk_size or sweep.chunk_size or default_chunk(devices), len(trials))
     size = -(-size // len(devices)) * len(devices)
     hand = kinematics.make_hand()
     params = base_params(sweep)
@@ -251,27 +267,24 @@ def run_sweep(
     index, count = process
     # Chunks are cut from the whole sweep, so every process (and every rerun) cuts the same
     # ones; a chunk whose trials are all done is skipped.
-    chunks = [
-        (key, g.iloc[i : i + size]) for key, g in _groups(trials) for i in range(0, len(g), size)
-    ]
-    mine = [c for c in chunks[index::count] if not set(c[1]["trial_id"]) <= done_ids]
+    chunks = [trials.iloc[i : i + size] for i in range(0, len(trials), size)]
+    mine = [c for c in chunks[index::count] if not set(c["trial_id"]) <= done_ids]
     with tqdm(
-        total=sum(len(c) for _, c in mine),
+        total=sum(len(c) for c in mine),
         unit="trial",
         disable=not progress,
         desc=f"{sweep.name}",
         dynamic_ncols=True,
     ) as bar:
-        for key, rows in mine:
-            tris = scenes[key].triangles(pad_to=pad)
-            inputs = trial_inputs(rows, size)
+        for rows in mine:
+            inputs = trial_inputs(rows, size, keys)
             if program is None:
                 bar.set_postfix_str("compiling")
                 program = Program(
-                    devices, hand, tris, inputs, params, lanes or default_lanes(devices, size)
+                    devices, hand, objects, inputs, params, lanes or default_lanes(devices, size)
                 )
                 bar.set_postfix_str(f"compiled in {program.compile_s:.1f} s")
-            res = program(hand, tris, inputs, params)
+            res = program(hand, objects, inputs, params)
             table = rows.assign(**result_columns(res, len(rows)))
             first, last = int(rows["trial_id"].iloc[0]), int(rows["trial_id"].iloc[-1])
             path = out / "chunks" / f"{first:07d}-{last:07d}.parquet"
@@ -295,7 +308,7 @@ def run_sweep(
     )
     _atomic_write(out / "run.json", lambda p: p.write_text(json.dumps(info, indent=2)))
     if sweep.record:
-        write_records(out, sweep, trials, scenes, pad, hand, params)
+        write_records(out, sweep, trials, objects, keys, hand, params)
     if report:
         from hgjax.report import write_report
 
@@ -339,16 +352,15 @@ def run_info(n_trials, n_run, wall_s, compile_s, batch, triangles, devices, lane
     }
 
 
-def write_records(out, sweep, trials, scenes, pad, hand, params) -> None:
+def write_records(out, sweep, trials, objects, keys, hand, params) -> None:
     """Whole per-probe records of the first `sweep.record` trials of each experiment."""
     probes = rollout.max_probes(params)
     trace = jax.jit(partial(rollout.trace, probes=probes))
     frames = []
     for _, exp_rows in trials.groupby("experiment", sort=False):
         for _, row in exp_rows.head(sweep.record).iterrows():
-            tris = scenes[(row["object_spec"], row["scale"])].triangles(pad_to=pad)
-            one = jax.tree.map(lambda a: a[0], trial_inputs(row.to_frame().T, 1))
-            _, rec = trace(hand, tris, one, params)
+            one = jax.tree.map(lambda a: a[0], trial_inputs(row.to_frame().T, 1, keys))
+            _, rec = trace(hand, objects, one, params)
             rec = jax.tree.map(np.asarray, rec)
             last = int(np.argmax(rec.status != rollout.Status.RUNNING)) + 1
             for i, f in enumerate(FINGERS):

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from hgjax import kinematics, rollout, serial
+from hgjax import geometry, kinematics, rollout, serial
 from hgjax.params import ControllerParams
 from hgjax.scene import build_scene
 
@@ -34,6 +34,24 @@ def _poses(seed, n):
     return (about_y * tilt).as_quat()[:, [3, 0, 1, 2]]
 
 
+def _inputs(quat, steps, switching, obj, seeds=None):
+    n = len(quat)
+    return rollout.TrialInputs(
+        quat=jnp.asarray(quat),
+        pos=jnp.zeros((n, 3)),
+        step_size=jnp.asarray(steps, float),
+        switching=jnp.asarray(switching),
+        seed=jnp.asarray(rollout.seed_words(np.arange(n) if seeds is None else seeds)),
+        obj=jnp.asarray(np.broadcast_to(obj, n), jnp.int32),
+    )
+
+
+@pytest.fixture(scope="module")
+def objects():
+    """All four study objects in one stack, as the runner gives them to the rollout."""
+    return geometry.stack([build_scene(o).triangles(pad_to=PAD, dtype=np.float64) for o in OBJECTS])
+
+
 @pytest.fixture(scope="module")
 def traced():
     hand = kinematics.make_hand()
@@ -46,22 +64,15 @@ def traced():
 
 
 @pytest.mark.parametrize("name", OBJECTS)
-def test_whole_trials_match_the_serial_reference(traced, name):
+def test_whole_trials_match_the_serial_reference(traced, objects, name):
+    """Each trial picks its object out of the stack of all four."""
     hand, fn = traced
     scene = build_scene(name)
-    tris = scene.triangles(pad_to=PAD, dtype=np.float64)
     n = 4
     quat = _poses(OBJECTS.index(name), n)
     switching = np.array([False, True, False, True])
     steps = np.array([0.002, 0.002, 0.005, 0.005])
-    inputs = rollout.TrialInputs(
-        quat=jnp.asarray(quat),
-        pos=jnp.zeros((n, 3)),
-        step_size=jnp.asarray(steps),
-        switching=jnp.asarray(switching),
-        seed=jnp.asarray(rollout.seed_words(np.arange(n))),
-    )
-    res, rec = fn(hand, tris, inputs, PARAMS)
+    res, rec = fn(hand, objects, _inputs(quat, steps, switching, OBJECTS.index(name)), PARAMS)
     hand_c = serial.SerialHand(scene)
     for i in range(n):
         ref = serial.simulate(
@@ -78,43 +89,57 @@ def test_whole_trials_match_the_serial_reference(traced, name):
         np.testing.assert_allclose(contacts, np.array(ref.contacts), atol=1e-6, err_msg=where)
 
 
-def test_rollout_compiles_once_across_objects_and_values():
+def test_a_batch_of_mixed_objects_gives_each_trial_its_result_alone(objects):
+    """Trials of two objects in one batch (and one compile for every value) end as they
+    do in a batch of their own object alone."""
     hand = kinematics.make_hand()
     fn = jax.jit(rollout.batch)
-    for name, step in (("sphere", 0.004), ("concave_cube", 0.002)):
-        tris = build_scene(name).triangles(pad_to=PAD, dtype=np.float64)
-        inputs = rollout.TrialInputs(
-            quat=jnp.asarray(_poses(1, 2)),
-            pos=jnp.zeros((2, 3)),
-            step_size=jnp.full(2, step),
-            switching=jnp.array([False, True]),
-            seed=jnp.asarray(rollout.seed_words([5, 6])),
-        )
-        jax.block_until_ready(fn(hand, tris, inputs, PARAMS.replace(tau_f=0.2)))
+    pair = jax.tree.map(lambda a: a[np.array([0, 2])], objects)  # sphere, concave cube
+    quat, steps = _poses(1, 4), [0.004, 0.002, 0.004, 0.002]
+    switching, which = [False, True, True, False], np.array([0, 1, 1, 0])
+    mixed = fn(hand, pair, _inputs(quat, steps, switching, which), PARAMS)
+    jax.block_until_ready(fn(hand, pair, _inputs(quat, steps, switching, 1 - which), PARAMS))
     assert fn._cache_size() == 1
+    for k in (0, 1):
+        rows = np.flatnonzero(which == k)
+        alone = jax.jit(rollout.batch)(
+            hand,
+            jax.tree.map(lambda a, k=k: a[k : k + 1], pair),
+            _inputs(quat[rows], np.take(steps, rows), np.take(switching, rows), 0, rows),
+            PARAMS,
+        )
+        for name in rollout.Result._fields:
+            np.testing.assert_allclose(
+                getattr(mixed, name)[rows],
+                getattr(alone, name),
+                rtol=1e-12,
+                atol=1e-15,
+                err_msg=f"object {k}: {name}",
+            )
 
 
-def test_lane_pool_gives_every_trial_the_result_of_one_batch():
-    """7 trials on 2 lanes, looked at every 3 probes: refills, trials that end mid-segment
-    and idle lanes at the end all happen; each trial ends as it does in one batch."""
+def test_lane_pool_gives_every_trial_the_result_of_one_batch(objects):
+    """7 trials of two objects on 2 lanes, looked at every 3 probes: refills, trials that
+    end mid-segment and idle lanes at the end all happen; each trial ends as it does in
+    one batch."""
     hand = kinematics.make_hand()
-    tris = build_scene("concave_cube").triangles(pad_to=PAD, dtype=np.float64)
     n = 7
-    inputs = rollout.TrialInputs(
-        quat=jnp.asarray(_poses(3, n)),
-        pos=jnp.zeros((n, 3)),
-        step_size=jnp.asarray(np.linspace(0.002, 0.008, n)),
-        switching=jnp.asarray(np.arange(n) % 2 == 1),
-        seed=jnp.asarray(rollout.seed_words(np.arange(n))),
+    inputs = _inputs(
+        _poses(3, n),
+        np.linspace(0.002, 0.008, n),
+        np.arange(n) % 2 == 1,
+        np.where(np.arange(n) < 5, OBJECTS.index("concave_cube"), OBJECTS.index("cube")),
     )
     params = PARAMS.replace(t_max=60.0)  # short trials, some of them timeouts
-    one = jax.jit(rollout.batch)(hand, tris, inputs, params)
-    pooled = jax.jit(lambda *a: rollout.pool(*a, lanes=2, segment=3))(hand, tris, inputs, params)
+    one = jax.jit(rollout.batch)(hand, objects, inputs, params)
+    pool = jax.jit(lambda *a: rollout.pool(*a, lanes=2, segment=3))
+    pooled = pool(hand, objects, inputs, params)
     assert len(set(np.asarray(one.n_probes))) > 2, "trials should end at different probes"
     for name in ("outcome", "n_probes", "recoveries"):
         np.testing.assert_array_equal(getattr(pooled, name), getattr(one, name), err_msg=name)
     # float64 on both sides; XLA may round the same arithmetic differently in the last
     # bit in two programs (vectorised or not), so values agree to rounding.
     for name in ("time_s", "force_residual", "moment_residual", "x", "n"):
-        np.testing.assert_allclose(getattr(pooled, name), getattr(one, name), rtol=1e-12,
-                                   atol=1e-15, err_msg=name)
+        np.testing.assert_allclose(
+            getattr(pooled, name), getattr(one, name), rtol=1e-12, atol=1e-15, err_msg=name
+        )

@@ -294,9 +294,7 @@ def max_probes(params: ControllerParams) -> int:
     return int(params.t_max / params.dwell) + 1
 
 
-def batch(
-    hand: Hand, objects: Triangles, inputs: TrialInputs, params: ControllerParams
-) -> Result:
+def batch(hand: Hand, objects: Triangles, inputs: TrialInputs, params: ControllerParams) -> Result:
     """`simulate` over a batch of trials (leading axis of `inputs`)."""
     return jax.vmap(simulate, in_axes=(None, None, 0, None))(hand, objects, inputs, params)
 

@@ -88,9 +88,7 @@ def object_keys(trials: pd.DataFrame) -> list[tuple[str, float]]:
     return list(dict.fromkeys(zip(trials["object_spec"], trials["scale"], strict=True)))
 
 
-def trial_inputs(
-    rows: pd.DataFrame, size: int, keys=None, dtype=np.float32
-) -> rollout.TrialInputs:
+def trial_inputs(rows: pd.DataFrame, size: int, keys=None, dtype=np.float32) -> rollout.TrialInputs:
     """Per-trial inputs of `rows`, padded to `size` by repeating the first row.
 
     keys: the `object_keys` of the stack the rollout gets (None: a stack of one).

@@ -69,8 +69,9 @@ def test_a_lane_pool_changes_no_outcome(runs, tmp_path):
     probes and recoveries; values equal to float32 rounding (two programs may round the
     same sum differently in the last bit)."""
     sweep, _, b = runs
-    pooled = run_sweep(sweep, tmp_path / "lanes3", chunk_size=8, lanes=3, progress=False,
-                       report=False)
+    pooled = run_sweep(
+        sweep, tmp_path / "lanes3", chunk_size=8, lanes=3, progress=False, report=False
+    )
     assert json.loads((pooled / "run.json").read_text())["lanes"] == 3
     tp, tb = pd.read_parquet(pooled / "trials.parquet"), pd.read_parquet(b / "trials.parquet")
     exact = tb.select_dtypes(exclude="float").columns
@@ -171,8 +172,13 @@ def test_bad_input_is_one_line_and_exit_2(args, needle):
 
 def _run_cli(args, env=None, timeout=400):
     full = {**os.environ, **(env or {})}
-    return subprocess.run([sys.executable, "-m", "hgjax.cli", *args], capture_output=True,
-                          text=True, env=full, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "hgjax.cli", *args],
+        capture_output=True,
+        text=True,
+        env=full,
+        timeout=timeout,
+    )
 
 
 @pytest.mark.parametrize("devices", [2, 4])
@@ -181,13 +187,25 @@ def test_sharding_over_devices_changes_no_trial(runs, tmp_path, devices):
     (tmp_path / "tiny.toml").write_text(TINY)
     out = tmp_path / "run"
     flags = f"--xla_force_host_platform_device_count={devices}"
-    r = _run_cli(["run", str(tmp_path / "tiny.toml"), "--out", str(out), "--chunk-size", "4",
-                  "--no-progress", "--no-report"], env={"XLA_FLAGS": flags})
+    r = _run_cli(
+        [
+            "run",
+            str(tmp_path / "tiny.toml"),
+            "--out",
+            str(out),
+            "--chunk-size",
+            "4",
+            "--no-progress",
+            "--no-report",
+        ],
+        env={"XLA_FLAGS": flags},
+    )
     assert r.returncode == 0, r.stderr
     assert f"devices: {devices}" in r.stdout
     assert not (out / "report.md").exists() and "report.md" not in r.stdout  # --no-report
-    pd.testing.assert_frame_equal(pd.read_parquet(a / "trials.parquet"),
-                                  pd.read_parquet(out / "trials.parquet"))
+    pd.testing.assert_frame_equal(
+        pd.read_parquet(a / "trials.parquet"), pd.read_parquet(out / "trials.parquet")
+    )
 
 
 STUDY = _sphere_and_concave_cube("small_study", seed=3, trials=4, steps="[2, 4]", angles="[0, 30]")
@@ -197,8 +215,8 @@ STUDY = _sphere_and_concave_cube("small_study", seed=3, trials=4, steps="[2, 4]"
 def small_study(runs, tmp_path_factory):
     out = tmp_path_factory.mktemp("study") / "run"
     return pd.read_parquet(
-        run_sweep(parse_sweep(STUDY, "study.toml"), out, chunk_size=8, progress=False,
-                  report=False) / "trials.parquet"
+        run_sweep(parse_sweep(STUDY, "study.toml"), out, chunk_size=8, progress=False, report=False)
+        / "trials.parquet"
     )
 
 
@@ -208,9 +226,13 @@ def test_controllers_agree_on_the_sphere(small_study):
     assert abs(rate["switching"] - rate["convex"]) <= 0.25, rate.to_dict()
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "not reproduced: on hgjax's concave cube the convex-only controller escapes the dimples "
-    "onto the parallel flat rims and succeeds as often as the switching one (see report)"))
+@pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "not reproduced: on hgjax's concave cube the convex-only controller escapes the dimples "
+        "onto the parallel flat rims and succeeds as often as the switching one (see report)"
+    ),
+)
 def test_switching_beats_convex_on_the_concave_cube(small_study):
     cube = small_study[small_study["experiment"] == "concave_cube"]
     rate = cube.groupby("controller")["success"].mean()
@@ -239,22 +261,43 @@ def _assert_finite_and_classified(table):
     # orientation_deg and perturb_deg are NaN by design for random poses: check the results.
     numeric = table.select_dtypes("number").drop(columns=["orientation_deg", "perturb_deg"])
     assert numeric.notna().all().all() and (abs(numeric) < float("inf")).all().all()
-    assert table["outcome"].isin(
-        ["done", "timeout_equilibrium", "timeout_cycling", "lost_contact", "unreachable",
-         "nonfinite"]).all()
+    assert (
+        table["outcome"]
+        .isin(
+            [
+                "done",
+                "timeout_equilibrium",
+                "timeout_cycling",
+                "lost_contact",
+                "unreachable",
+                "nonfinite",
+            ]
+        )
+        .all()
+    )
     assert (table["success"] == (table["outcome"] == "done")).all()
 
 
 def test_random_poses_and_noisy_normals_stay_finite(small_study, tmp_path):
-    out = run_sweep(parse_sweep(_random_sweep(2, "[2, 7]"), "fuzz.toml"), tmp_path / "run",
-                    chunk_size=8, progress=False, report=False)
+    out = run_sweep(
+        parse_sweep(_random_sweep(2, "[2, 7]"), "fuzz.toml"),
+        tmp_path / "run",
+        chunk_size=8,
+        progress=False,
+        report=False,
+    )
     _assert_finite_and_classified(pd.read_parquet(out / "trials.parquet"))
 
 
 @pytest.mark.slow
 def test_thousands_of_random_trials_stay_finite(tmp_path):
-    out = run_sweep(parse_sweep(_random_sweep(100, "[1, 3, 5, 8]"), "fuzz.toml"),
-                    tmp_path / "run", chunk_size=400, progress=False, report=False)
+    out = run_sweep(
+        parse_sweep(_random_sweep(100, "[1, 3, 5, 8]"), "fuzz.toml"),
+        tmp_path / "run",
+        chunk_size=400,
+        progress=False,
+        report=False,
+    )
     table = pd.read_parquet(out / "trials.parquet")
     assert len(table) == 3200
     _assert_finite_and_classified(table)

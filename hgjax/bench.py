@@ -26,10 +26,11 @@ import pandas as pd
 from hgjax import kinematics
 from hgjax.geometry import stack
 from hgjax.runner import (
-    DEFAULT_LANES,
+    POOL_LANES,
     POOL_MIN_CHUNK,
     Program,
     base_params,
+    default_lanes,
     padded,
     result_columns,
     trial_inputs,
@@ -43,8 +44,6 @@ FLOPS_PER_TEST = 40
 """Floating-point operations of one ray–triangle test (two crosses, three dots, compares)."""
 H100_FP32_FLOPS = 67e12
 """NVIDIA H100 SXM peak non-tensor FP32 rate (vendor datasheet)."""
-GPU_POOL_LANES = 4096
-"""Width of the lane pool tried beside the whole-batch GPU run."""
 
 
 def concave_cube_trials(n: int | None) -> pd.DataFrame:
@@ -189,13 +188,14 @@ def main(args) -> int:
     cpu = jax.devices("cpu")[0]
     t, w, c, m = run_hgjax(ref_rows, cpu)
     add("hgjax, CPU, one batch", t, w, c, m, len(ref_rows))
-    lanes = max(1, min(DEFAULT_LANES["cpu"], len(ref_rows) // POOL_MIN_CHUNK))
+    lanes = max(1, min(POOL_LANES["cpu"][1], len(ref_rows) // POOL_MIN_CHUNK))
     t, w, c, m = run_hgjax(ref_rows, cpu, lanes=lanes)
     add(f"hgjax, CPU, {lanes}-lane pool", t, w, c, m, len(ref_rows))
     gpus = [d for d in jax.devices() if d.platform == "gpu"]
     if gpus:
-        t, w, c, m = run_hgjax(rows, gpus[0], lanes=GPU_POOL_LANES)
-        add(f"hgjax, GPU, {GPU_POOL_LANES} lanes", t, w, c, m, len(rows))
+        lanes = default_lanes(gpus[:1], len(rows)) or max(1, len(rows) // POOL_MIN_CHUNK)
+        t, w, c, m = run_hgjax(rows, gpus[0], lanes=lanes)
+        add(f"hgjax, GPU, {lanes}-lane pool", t, w, c, m, len(rows))
         t, w, c, m = run_hgjax(rows, gpus[0])
         add(f"hgjax, GPU ({gpus[0].device_kind})", t, w, c, m, len(rows))
 
@@ -203,28 +203,29 @@ def main(args) -> int:
     ref = results[0]["table"]
     print(
         f"\n{'path':<44} {'trials':>6} {'trials/s':>10} {'probes/s':>11} {'compile s':>9} "
-        f"{'peak MiB':>9} {'x serial':>9} {'agree':>7}"
+        f"{'peak MiB':>9} {'x serial':>9} {'x cores':>8} {'agree':>7}"
     )
+    cores_rate = results[1]["trials_per_s"]
     for r in results:
         shared = ref.index.intersection(r["table"].index)
         agree = float(np.mean(ref.loc[shared, "outcome"] == r["table"].loc[shared, "outcome"]))
         r["agreement"] = agree
         r["ratio_to_serial"] = r["trials_per_s"] / serial_rate
+        r["ratio_to_all_cores"] = r["trials_per_s"] / cores_rate
         comp = "-" if r["compile_s"] is None else f"{r['compile_s']:.1f}"
         print(
             f"{r['path']:<44} {r['trials']:>6} {r['trials_per_s']:>10.1f} "
             f"{r['probes_per_s']:>11.0f} {comp:>9} {r['peak_mib']:>9.0f} "
-            f"{r['ratio_to_serial']:>9.1f} {agree:>7.1%}"
+            f"{r['ratio_to_serial']:>9.1f} {r['ratio_to_all_cores']:>8.1f} {agree:>7.1%}"
         )
     if gpus:
-        g = results[-1]
+        g = max(results[-2:], key=lambda r: r["trials_per_s"])  # the faster GPU row
         tests = g["probes_per_s"] * RAYS_PER_PROBE * 4608
         print(
             f"\nGPU: {tests:.3g} ray-triangle tests/s "
             f"({RAYS_PER_PROBE} rays x 4608 triangles a probe);"
             f" {tests * FLOPS_PER_TEST / H100_FP32_FLOPS:.1%} of the H100's FP32 peak at "
-            f"{FLOPS_PER_TEST} flops a test. GPU vs all cores: "
-            f"{g['trials_per_s'] / results[1]['trials_per_s']:.0f}x"
+            f"{FLOPS_PER_TEST} flops a test ({g['path']})"
         )
     if args.scaling and gpus:
         scaling(rows, gpus[0])

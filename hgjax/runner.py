@@ -55,20 +55,22 @@ DEFAULT_CHUNK = {"cpu": 1024, "gpu": 16384}
 probe of 16,384 trials costs about 3 times one of 2,800 (H100), so bigger is faster."""
 
 
-DEFAULT_LANES = {"cpu": 32}
-"""Lanes per device of the lane pool when the command does not say. A platform not
-listed steps each chunk as one batch: on the 2-core CPU a pool of 32 lanes ran 144
-concave-cube trials 2.0× faster than one batch of 144 (PERFORMANCE.md); on a GPU the
-pool has not been measured yet. The pool compiles about 5 s longer on that CPU, so by
-default it steps only chunks of at least `POOL_MIN_CHUNK` lanes' worth of trials."""
+POOL_LANES = {"cpu": (32, 32), "gpu": (512, 4096)}
+"""(fewest, most) lanes per device of the lane pool when the command does not say: a
+chunk gets one lane per `POOL_MIN_CHUNK` of its trials, at most the most; with fewer
+lanes than the fewest it steps as one batch (so does a platform not listed).
+Measured (PERFORMANCE.md): on the 2-core CPU 32 lanes ran 144 concave-cube trials 2.0×
+faster than one batch (the pool compiles longer there, hence no pool below 128 trials);
+on an H100, 16,384 trials on 4,096 lanes 1.27× and 2,800 on 933 lanes 1.09× faster."""
 POOL_MIN_CHUNK = 4
 
 
 def default_lanes(devices, chunk: int) -> int | None:
     """Lanes of the lane pool for a chunk of `chunk` trials on `devices` when the
     command does not say (None: step the chunk as one batch)."""
-    per = DEFAULT_LANES.get(devices[0].platform)
-    if per is None or chunk < POOL_MIN_CHUNK * per * len(devices):
+    fewest, most = POOL_LANES.get(devices[0].platform, (0, 0))
+    per = min(most, chunk // len(devices) // POOL_MIN_CHUNK)
+    if per < max(fewest, 1):
         return None
     return per * len(devices)
 

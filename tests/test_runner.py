@@ -14,7 +14,7 @@ import pytest
 
 from hgjax.errors import UserError
 from hgjax.report import write_report
-from hgjax.runner import run_sweep
+from hgjax.runner import default_lanes, run_sweep
 from hgjax.sweep import parse_sweep
 
 
@@ -77,6 +77,28 @@ def test_a_lane_pool_changes_no_outcome(runs, tmp_path):
     exact = tb.select_dtypes(exclude="float").columns
     pd.testing.assert_frame_equal(tp[exact], tb[exact])
     pd.testing.assert_frame_equal(tp, tb, check_exact=False, rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize(
+    "platform, devices, chunk, lanes",
+    [
+        ("cpu", 1, 100, None),  # fewer than 32 lanes' worth: one batch
+        ("cpu", 1, 128, 32),
+        ("cpu", 1, 1024, 32),
+        ("cpu", 2, 256, 64),
+        ("gpu", 1, 1000, None),
+        ("gpu", 1, 2800, 700),
+        ("gpu", 1, 16384, 4096),
+        ("gpu", 2, 32768, 8192),
+        ("tpu", 1, 16384, None),  # not measured: one batch
+    ],
+)
+def test_default_lanes(platform, devices, chunk, lanes):
+    class Device:
+        pass
+
+    Device.platform = platform
+    assert default_lanes([Device()] * devices, chunk) == lanes
 
 
 def test_chunk_size_changes_no_trial(runs):

@@ -5,6 +5,14 @@ this project studies, so touches are found by intersecting a fingertip's path wi
 actual triangles (Möller–Trumbore). `mjx.ray` does the same brute-force test but gives
 back neither the face nor its normal; here the triangles are data, not model constants,
 so one compiled rollout serves every object and scale padded to the same size.
+
+A cast does not test every triangle. The triangles are grouped into clusters of
+`CLUSTER` neighbours (a median split of their centroids) with padded bounding boxes; a
+ray is tested against every box, then against the triangles of the `NEAREST_CLUSTERS`
+boxes it enters first. That answer is exact whenever the ray enters no more boxes, or
+its hit comes before the next box's entry; the few rays of a batch for which neither
+holds are cast again against every triangle (`cast_brute`), so `cast` always returns
+what `cast_brute` does, face and tie-break included.
 """
 
 from __future__ import annotations
@@ -15,14 +23,52 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+CLUSTER = 32
+"""Triangles per cluster of the two-level cast."""
+NEAREST_CLUSTERS = 8
+"""Clusters whose triangles a ray tests: those whose boxes it enters first."""
+BOX_MARGIN = 1e-5
+"""Padding of each cluster's box (m): far above the rounding of a hit point (~1e-8 m) and
+of the caster's barycentric slack (1e-5 of an edge), so a box holds every hit."""
+
 
 class Triangles(NamedTuple):
-    """An object's mesh in its own frame, as arrays (T triangles, padded ones degenerate)."""
+    """An object's mesh in its own frame, as arrays: T = K · CLUSTER triangles stored
+    cluster by cluster (cluster j holds rows j·CLUSTER … (j+1)·CLUSTER − 1), padded with
+    degenerate ones, which no ray hits."""
 
     v0: jnp.ndarray  # (T, 3) first vertex, m
     e1: jnp.ndarray  # (T, 3) v1 − v0, m
     e2: jnp.ndarray  # (T, 3) v2 − v0, m
-    normal: jnp.ndarray  # (T, 3) unit outward face normal
+    normal: jnp.ndarray  # (T, 3) unit outward face normal (0 for padding)
+    face: jnp.ndarray  # (T,) int32 the row's face in the mesh (−1 for padding)
+    lo: jnp.ndarray  # (K, 3) lower corner of each cluster's padded box (+inf: empty)
+    hi: jnp.ndarray  # (K, 3) upper corner (−inf: empty)
+
+
+def clusters(v0, e1, e2, size: int = CLUSTER) -> np.ndarray:
+    """Clusters of `size` neighbouring triangles: (K, size) face ids, −1 where a cluster
+    is not full, K = len(v0) / size rounded up. Zero-area triangles (never hit) are left
+    out. Each split halves a set of clusters along the longest extent of its triangles'
+    centroids, at a multiple of `size`, so every cluster but the last of a split is full.
+    """
+    v0, e1, e2 = (np.asarray(a, np.float64) for a in (v0, e1, e2))
+    k = -(-len(v0) // size)
+    real = np.flatnonzero(np.linalg.norm(np.cross(e1, e2), axis=1) > 0)
+    centroid = v0 + (e1 + e2) / 3
+
+    def split(ids, n):
+        if n <= 1:
+            return [ids]
+        c = centroid[ids]
+        order = ids[np.argsort(c[:, np.argmax(c.max(0) - c.min(0))], kind="stable")]
+        cut = (n // 2) * size
+        return split(order[:cut], n // 2) + split(order[cut:], n - n // 2)
+
+    table = np.full((k, size), -1, np.int32)
+    for i, ids in enumerate(split(real, -(-len(real) // size)) if len(real) else []):
+        table[i, : len(ids)] = ids
+    return table
 
 
 def triangles_from_mesh(vertices, faces, pad_to: int | None = None, dtype=np.float32) -> Triangles:
@@ -43,7 +89,21 @@ def triangles_from_mesh(vertices, faces, pad_to: int | None = None, dtype=np.flo
         if pad_to < len(v0):
             raise ValueError(f"pad_to={pad_to} is below the mesh's {len(v0)} triangles")
         arrays = [np.concatenate([a, np.zeros((pad_to - len(a), 3))]) for a in arrays]
-    return Triangles(*(jnp.asarray(a, dtype) for a in arrays))
+    arrays = [np.asarray(a, dtype) for a in arrays]  # the rounded values casts will see
+    face = clusters(*arrays[:3], CLUSTER).ravel()
+    rows = [np.where(face[:, None] >= 0, a[np.maximum(face, 0)], 0) for a in arrays]
+    v0, e1, e2 = (r.astype(np.float64).reshape(-1, CLUSTER, 3) for r in rows[:3])
+    corners = np.concatenate([v0, v0 + e1, v0 + e2], axis=1)  # (K, 3·CLUSTER, 3)
+    filled = (face >= 0).reshape(-1, CLUSTER)
+    mask = np.concatenate([filled] * 3, axis=1)[..., None]
+    lo = np.where(mask, corners, np.inf).min(1) - BOX_MARGIN
+    hi = np.where(mask, corners, -np.inf).max(1) + BOX_MARGIN
+    return Triangles(
+        *(jnp.asarray(r) for r in rows),
+        face=jnp.asarray(face),
+        lo=jnp.asarray(lo, dtype),
+        hi=jnp.asarray(hi, dtype),
+    )
 
 
 def stack(meshes) -> Triangles:
@@ -64,43 +124,43 @@ class Hit(NamedTuple):
     normal: jnp.ndarray  # (R, 3) outward normal of the hit triangle (0 where no hit)
 
 
-def _nearest_one_pass(t):
-    """Per row of t (R, T): the smallest t and the lowest index attaining it, in one pass
-    over the triangles (a variadic reduce; what GPUs run best)."""
+def _nearest_one_pass(t, index):
+    """Per row of t (R, M): the smallest t and the lowest `index` (R, M) attaining it, in
+    one pass (a variadic reduce; what GPUs run best)."""
 
     def nearer(a, b):
         (ta, ia), (tb, ib) = a, b
         b_first = (tb < ta) | ((tb == ta) & (ib < ia))
         return jnp.where(b_first, tb, ta), jnp.where(b_first, ib, ia)
 
-    index = jax.lax.broadcasted_iota(jnp.int32, t.shape, 1)
-    init = (jnp.array(jnp.inf, t.dtype), jnp.int32(t.shape[1]))
+    init = (jnp.array(jnp.inf, t.dtype), jnp.int32(np.iinfo(np.int32).max))
     return jax.lax.reduce((t, index), init, nearer, (1,))
 
 
-def _nearest_two_pass(t):
-    """`_nearest_one_pass` as a min, then the first index attaining it: XLA:CPU runs a
+def _nearest_two_pass(t, index):
+    """`_nearest_one_pass` as a min, then the lowest index attaining it: XLA:CPU runs a
     variadic reduce several times slower, and miscompiled a fused argmin here."""
     dist = jnp.min(t, axis=1)
-    index = jnp.arange(t.shape[1], dtype=jnp.int32)
-    return dist, jnp.min(jnp.where(t == dist[:, None], index, t.shape[1]), axis=1)
+    big = np.iinfo(np.int32).max
+    return dist, jnp.min(jnp.where(t == dist[:, None], index, big), axis=1)
 
 
-def cast(tris: Triangles, origin: jnp.ndarray, direction: jnp.ndarray, length: jnp.ndarray) -> Hit:
-    """First intersection of each segment origin + t·direction, 0 < t <= length.
+def _nearest(t, index):
+    return jax.lax.platform_dependent(t, index, cpu=_nearest_two_pass, default=_nearest_one_pass)
 
-    Both faces of a triangle count (a ray from inside the object hits its wall).
 
-    Args:
-      tris: the mesh (T triangles) in the same frame as the rays.
-      origin: (R, 3) m. direction: (R, 3) unit. length: (R,) m.
+def _hit_distances(v0, e1, e2, origin, direction, length):
+    """Möller–Trumbore: distance along each ray to each triangle, inf where missed.
+
+    Triangles (…, M) per component broadcast against rays (R, 1): v0, e1, e2 are
+    3-tuples of (1, T) arrays (every ray, every triangle) or (R, M) (each ray its own).
     """
-    # Written per component on (R, T) arrays: clearer to XLA than (R, T, 3) broadcasts,
-    # which XLA:CPU fused into wrong answers at R >= 32 (jaxlib 0.10).
+    # Written per component: clearer to XLA than (R, T, 3) broadcasts, which XLA:CPU
+    # fused into wrong answers at R >= 32 (jaxlib 0.10).
     dx, dy, dz = (direction[:, i, None] for i in range(3))  # (R, 1)
-    ax, ay, az = (tris.e1[None, :, i] for i in range(3))  # (1, T)
-    bx, by, bz = (tris.e2[None, :, i] for i in range(3))
-    sx, sy, sz = (origin[:, i, None] - tris.v0[None, :, i] for i in range(3))  # (R, T)
+    ax, ay, az = e1
+    bx, by, bz = e2
+    sx, sy, sz = (origin[:, i, None] - v0[i] for i in range(3))
     px, py, pz = dy * bz - dz * by, dz * bx - dx * bz, dx * by - dy * bx  # d × e2
     det = ax * px + ay * py + az * pz
     ok = jnp.abs(det) > 1e-14
@@ -115,16 +175,120 @@ def cast(tris: Triangles, origin: jnp.ndarray, direction: jnp.ndarray, length: j
     valid = (
         ok & (u >= -tol) & (v >= -tol) & (u + v <= 1 + tol) & (t > 1e-9) & (t <= length[:, None])
     )
-    t = jnp.where(valid, t, jnp.inf)
-    dist, face = jax.lax.platform_dependent(t, cpu=_nearest_two_pass, default=_nearest_one_pass)
+    return jnp.where(valid, t, jnp.inf)
+
+
+def _first_hit(tris: Triangles, dist, row, length) -> Hit:
+    """The `Hit` of each ray from its nearest distance and the row of `tris` hit there."""
     hit = jnp.isfinite(dist)
-    face = jnp.where(hit, face, 0)
+    row = jnp.where(hit, row, 0)
     return Hit(
         hit=hit,
         dist=jnp.where(hit, dist, length),
-        face=jnp.where(hit, face, -1).astype(jnp.int32),
-        normal=jnp.where(hit[:, None], tris.normal[face], 0.0),
+        face=jnp.where(hit, tris.face[row], -1).astype(jnp.int32),
+        normal=jnp.where(hit[:, None], tris.normal[row], 0.0),
     )
+
+
+def cast_brute(tris: Triangles, origin, direction, length) -> Hit:
+    """`cast` by testing every triangle: the reference of `cast`, and its fallback."""
+    split = lambda a: tuple(a[None, :, i] for i in range(3))  # noqa: E731  (1, T) each
+    t = _hit_distances(split(tris.v0), split(tris.e1), split(tris.e2), origin, direction, length)
+    index = jax.lax.broadcasted_iota(jnp.int32, t.shape, 1)
+    return _first_hit(tris, *_nearest(t, index), length)
+
+
+def _cast_clusters(tris: Triangles, origin, direction, length, nearest: int = NEAREST_CLUSTERS):
+    """`cast` from the triangles of the `nearest` clusters each ray enters first, and
+    whether that is exact: the ray enters no other cluster's box, or hits before it."""
+    # Slab test of every ray (R) against every box (K); a zero direction component gets
+    # a huge finite inverse, so a ray in a box's plane counts as inside it (conservative).
+    tiny = jnp.finfo(direction.dtype).tiny
+    inv = 1.0 / jnp.where(jnp.abs(direction) > tiny, direction, tiny)
+    near = jnp.full(origin.shape[:1] + tris.lo.shape[:1], -jnp.inf, origin.dtype)
+    far = jnp.full_like(near, jnp.inf)
+    for i in range(3):
+        t1 = (tris.lo[None, :, i] - origin[:, i, None]) * inv[:, i, None]
+        t2 = (tris.hi[None, :, i] - origin[:, i, None]) * inv[:, i, None]
+        near, far = jnp.maximum(near, jnp.minimum(t1, t2)), jnp.minimum(far, jnp.maximum(t1, t2))
+    near = jnp.maximum(near, 0.0)
+    filled = jnp.all(tris.lo <= tris.hi, axis=1)[None]
+    enters = filled & (near <= far) & (near <= length[:, None])
+    entry = jnp.where(enters, near, jnp.inf)  # (R, K)
+    # The `nearest` first boxes by repeated min: XLA:CPU runs top_k as a full sort,
+    # which cost more than the whole brute-force cast.
+    iota = jnp.arange(entry.shape[1], dtype=jnp.int32)
+    which = []
+    for _ in range(min(nearest, entry.shape[1])):
+        first = jnp.min(entry, axis=1, keepdims=True)
+        which.append(jnp.min(jnp.where(entry == first, iota, entry.shape[1]), axis=1))
+        entry = jnp.where(iota == which[-1][:, None], jnp.inf, entry)
+    # The rows of those clusters (R, nearest · CLUSTER). A listed box the ray does not
+    # enter (it enters fewer than `nearest`) only adds real triangles to test.
+    g = tris.v0.shape[0] // tris.lo.shape[0]
+    which = jnp.minimum(jnp.stack(which, axis=1), entry.shape[1] - 1)
+    row = (which[:, :, None] * g + jnp.arange(g, dtype=jnp.int32)).reshape(origin.shape[0], -1)
+    pick = lambda a: tuple(a[row, i] for i in range(3))  # noqa: E731  (R, M) each
+    t = _hit_distances(pick(tris.v0), pick(tris.e1), pick(tris.e2), origin, direction, length)
+    dist, row = _nearest(t, row)
+    beyond = jnp.min(entry, axis=1)  # the first entry into a box not tested
+    exact = ~jnp.isfinite(beyond) | (dist < beyond)
+    return _first_hit(tris, dist, row, length), exact
+
+
+FALLBACK_SHARE = 32
+"""A batch casts again up to one in this many of its rays against every triangle (at
+least 8) where the clusters leave the answer open; past that, all of them."""
+
+
+@jax.custom_batching.custom_vmap
+def cast(tris: Triangles, origin: jnp.ndarray, direction: jnp.ndarray, length: jnp.ndarray) -> Hit:
+    """First intersection of each segment origin + t·direction, 0 < t <= length.
+
+    Both faces of a triangle count (a ray from inside the object hits its wall); on a
+    tie, the triangle stored first. Equal to `cast_brute` (see the module's docstring).
+
+    Args:
+      tris: the mesh (T triangles) in the same frame as the rays.
+      origin: (R, 3) m. direction: (R, 3) unit. length: (R,) m.
+    """
+    hit, exact = _cast_clusters(tris, origin, direction, length)
+    return jax.lax.cond(
+        jnp.all(exact), lambda: hit, lambda: cast_brute(tris, origin, direction, length)
+    )
+
+
+@cast.def_vmap
+def _cast_batched(size, batched, tris, origin, direction, length):
+    """`cast` over a batch (of trials): one look at the whole batch decides how many of
+    its rays need the brute-force cast, and only those get it."""
+    tris_axes = jax.tree.map(lambda b: 0 if b else None, batched[0])
+    ray = [
+        a if b else jnp.broadcast_to(a, (size,) + a.shape)
+        for a, b in zip((origin, direction, length), batched[1:], strict=True)
+    ]
+    hit, exact = jax.vmap(_cast_clusters, in_axes=(tris_axes, 0, 0, 0))(tris, *ray)
+    n_rays = exact.size
+    room = min(n_rays, max(8, n_rays // FALLBACK_SHARE))
+    open_rays = jnp.sum(~exact)
+
+    def brute_all():
+        return jax.vmap(cast_brute, in_axes=(tris_axes, 0, 0, 0))(tris, *ray)
+
+    def brute_some():
+        # The open rays' (lane, ray) indices, filled up with ray 0 of lane 0, which the
+        # brute force then merely casts again.
+        (idx,) = jnp.nonzero(~exact.ravel(), size=room, fill_value=0)
+        lane, r = idx // exact.shape[1], idx % exact.shape[1]
+        mesh = jax.tree.map(lambda a, ax: a if ax is None else a[lane], tris, tris_axes)
+        one = lambda m, o, d, n: cast_brute(m, o[None], d[None], n[None])  # noqa: E731
+        axes = jax.tree.map(lambda ax: None if ax is None else 0, tris_axes)
+        redo = jax.vmap(one, in_axes=(axes, 0, 0, 0))(mesh, *(a[lane, r] for a in ray))
+        return jax.tree.map(lambda h, x: h.at[lane, r].set(x[:, 0]), hit, redo)
+
+    branch = jnp.where(open_rays == 0, 0, jnp.where(open_rays <= room, 1, 2))
+    out = jax.lax.switch(branch, [lambda: hit, brute_some, brute_all])
+    return out, jax.tree.map(lambda _: True, out)
 
 
 def cast_world(
@@ -154,3 +318,4 @@ def quat_to_mat(q: jnp.ndarray) -> jnp.ndarray:
 
 cast_jit = jax.jit(cast)
 """`cast`, compiled once per shape (what the tests and one-off casts use)."""
+cast_brute_jit = jax.jit(cast_brute)

@@ -384,17 +384,128 @@ def _mjx_ray_and_cast_agree(name):
 
 def test_one_pass_and_two_pass_nearest_agree_on_ties():
     """The GPU's variadic reduce and the CPU's min-then-index pick the same hit: the
-    nearest, and the lowest face index among equally near ones."""
+    nearest, and the lowest row index among equally near ones, whatever order the rows
+    come in (the clustered cast tests rows out of order)."""
     rng = np.random.default_rng(0)
     hits = rng.uniform(size=(64, 500)) < 0.05
     t = np.where(hits, rng.integers(1, 5, (64, 500)).astype(np.float32), np.inf)
     t[0] = np.inf  # a ray that hits nothing
-    t = jnp.asarray(t, jnp.float32)
-    one = jax.jit(geometry._nearest_one_pass)(t)
-    two = jax.jit(geometry._nearest_two_pass)(t)
-    dist = np.min(np.asarray(t), axis=1)
-    first = np.argmax(np.asarray(t) == dist[:, None], axis=1)
+    index = np.stack([rng.permutation(500) for _ in range(64)]).astype(np.int32)
+    one = jax.jit(geometry._nearest_one_pass)(jnp.asarray(t), jnp.asarray(index))
+    two = jax.jit(geometry._nearest_two_pass)(jnp.asarray(t), jnp.asarray(index))
+    dist = np.min(t, axis=1)
+    lowest = np.min(np.where(t == dist[:, None], index, 10**6), axis=1)
+    finite = np.isfinite(dist)
     for got in (one, two):
         np.testing.assert_array_equal(got[0], dist)
-        finite = np.isfinite(dist)
-        np.testing.assert_array_equal(np.asarray(got[1])[finite], first[finite])
+        np.testing.assert_array_equal(np.asarray(got[1])[finite], lowest[finite])
+
+
+# --------------------------------------------------------------------------- clusters
+
+
+def _probe_like_rays(name: str, n: int, seed: int):
+    """Rays like a rollout's: short ones from just off the surface along ±normal and
+    sideways, and long ones (links) past and through the object."""
+    mesh = _mesh(name)
+    rng = np.random.default_rng(seed)
+    points, faces = trimesh.sample.sample_surface(mesh, n, seed=seed)
+    normal = mesh.face_normals[faces]
+    kind = rng.integers(0, 3, n)
+    origin = points + 0.002 * normal
+    direction = np.where(
+        (kind == 0)[:, None],
+        -normal,
+        _unit(rng.normal(size=(n, 3)) - (kind == 1)[:, None] * normal),
+    )
+    length = np.where(kind == 2, rng.uniform(0.025, 0.07, n), rng.uniform(0.0, 0.015, n))
+    return _f32(origin), _f32(_unit(direction)), _f32(length)
+
+
+def _assert_same_hits(got, want, what):
+    for field in geometry.Hit._fields:
+        np.testing.assert_array_equal(
+            np.asarray(getattr(got, field)), np.asarray(getattr(want, field)), f"{what}: {field}"
+        )
+
+
+@pytest.mark.parametrize("name", OBJECT_NAMES)
+def test_clusters_hold_every_face_once_in_boxes_that_contain_them(name):
+    mesh = _mesh(name)
+    tris = geometry.triangles_from_mesh(mesh.vertices, mesh.faces, pad_to=4608)
+    face = np.asarray(tris.face)
+    assert len(face) % geometry.CLUSTER == 0 and len(face) >= 4608
+    assert sorted(face[face >= 0]) == list(range(len(mesh.faces)))
+    corners = mesh.vertices[mesh.faces]  # float64 corners in the mesh's order
+    lo, hi = np.asarray(tris.lo), np.asarray(tris.hi)
+    for j, rows in enumerate(face.reshape(-1, geometry.CLUSTER)):
+        rows = rows[rows >= 0]
+        if len(rows) == 0:
+            assert np.all(lo[j] > hi[j]), "an empty cluster has an empty box"
+            continue
+        inside = corners[rows].reshape(-1, 3)
+        assert np.all(inside >= lo[j] + geometry.BOX_MARGIN / 2), j
+        assert np.all(inside <= hi[j] - geometry.BOX_MARGIN / 2), j
+    # Rows hold their face's own triangle (float32 rounding aside).
+    v0 = np.asarray(tris.v0)[face >= 0]
+    np.testing.assert_allclose(v0, corners[face[face >= 0], 0], atol=1e-7)
+
+
+@pytest.mark.parametrize("name", OBJECT_NAMES)
+def test_cast_equals_brute_force_exactly(name, dtype):
+    """One call and a vmapped batch (whose few open rays go to the brute force), on
+    rollout-like rays and the aimed, random and inside rays of `_rays`: every field of
+    every hit, bit for bit (the same arithmetic on the same triangles)."""
+    mesh = _mesh(name)
+    tris = geometry.triangles_from_mesh(mesh.vertices, mesh.faces, pad_to=4608, dtype=dtype)
+    o, d, n = _probe_like_rays(name, 600, seed=1)
+    o2, d2, _ = _rays(name)
+    origin, direction = np.concatenate([o, o2]), np.concatenate([d, d2])
+    length = np.concatenate([n, np.full(len(o2), 0.08)])
+    args = [_jnp(a, dtype) for a in (origin, direction, length)]
+    want = geometry.cast_brute_jit(tris, *args)
+    _assert_same_hits(geometry.cast_jit(tris, *args), want, "one call")
+    lanes = jax.jit(jax.vmap(geometry.cast, in_axes=(None, 0, 0, 0)))
+    batched = lanes(tris, *(a.reshape((75, 12) + a.shape[1:]) for a in args))
+    _assert_same_hits(
+        jax.tree.map(lambda a: a.reshape((900,) + a.shape[2:]), batched), want, "batch"
+    )
+
+
+@pytest.mark.parametrize("open_rays", ["a few", "many"])
+def test_open_rays_go_to_the_brute_force(monkeypatch, open_rays):
+    """With one cluster per ray, most rays through an object are left open: a few go
+    one by one to the brute force, many make the whole batch go; both equal it. The
+    lanes hold different objects (a batch of mixed meshes)."""
+    monkeypatch.setattr(geometry, "_cast_clusters", functools.partial(_CAST_CLUSTERS, nearest=1))
+    names = ["sphere", "concave_cube", "capped_cylinder", "cube"]
+    meshes = geometry.stack(
+        [
+            geometry.triangles_from_mesh(_mesh(m).vertices, _mesh(m).faces, pad_to=4608)
+            for m in names
+        ]
+    )
+    lanes, per = 32, 6
+    which = np.arange(lanes) % len(names)
+    rays = [_probe_like_rays(names[w], per, seed=i) for i, w in enumerate(which)]
+    origin, direction, length = (np.stack([r[k] for r in rays]) for k in range(3))
+    # Rays across a whole object enter many boxes; all of them ("many"), or three
+    # among rays that start far off and point away ("a few").
+    across = np.zeros((lanes, per), bool)
+    across.flat[[5, 70, 150] if open_rays == "a few" else slice(None)] = True
+    start = np.array([0.1, 0.0013, 0.0021]) + np.arange(per)[:, None] * [0, 0.001, 0.0007]
+    origin = np.where(across[..., None], start, 0.5)
+    direction = np.where(across[..., None], [-1.0, 0.0, 0.0], _unit(np.ones(3)))
+    length = np.where(across, 0.2, length)
+    args = [jnp.asarray(a, jnp.float32) for a in (origin, direction, length)]
+    mesh = jax.tree.map(lambda a: a[which], meshes)
+    _, exact = jax.vmap(geometry._cast_clusters)(mesh, *args)
+    n_open = int(np.sum(~np.asarray(exact)))
+    room = max(8, lanes * per // geometry.FALLBACK_SHARE)
+    assert (0 < n_open <= room) if open_rays == "a few" else (n_open > room), n_open
+    got = jax.jit(jax.vmap(geometry.cast))(mesh, *args)
+    want = jax.jit(jax.vmap(geometry.cast_brute))(mesh, *args)
+    _assert_same_hits(got, want, open_rays)
+
+
+_CAST_CLUSTERS = geometry._cast_clusters

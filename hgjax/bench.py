@@ -23,7 +23,7 @@ import jax
 import numpy as np
 import pandas as pd
 
-from hgjax import kinematics
+from hgjax import geometry, kinematics
 from hgjax.geometry import stack
 from hgjax.runner import (
     POOL_LANES,
@@ -35,6 +35,7 @@ from hgjax.runner import (
     result_columns,
     trial_inputs,
 )
+from hgjax.scene import build_scene
 from hgjax.sweep import expand, load_sweep
 
 PAPER = Path(__file__).resolve().parent.parent / "sweeps" / "paper.toml"
@@ -42,6 +43,9 @@ RAYS_PER_PROBE = 12
 """Rays cast per probe: translate, approach and wrap, plus three links, for each finger."""
 FLOPS_PER_TEST = 40
 """Floating-point operations of one ray–triangle test (two crosses, three dots, compares)."""
+FLOPS_PER_BOX = 16
+"""Of one ray–box slab test (three axes: two products, min/max), with its share of the
+repeated min that picks the nearest boxes."""
 H100_FP32_FLOPS = 67e12
 """NVIDIA H100 SXM peak non-tensor FP32 rate (vendor datasheet)."""
 
@@ -126,8 +130,6 @@ def run_hgjax(rows, device, batch: int | None = None, pad: int | None = None, la
 
     lanes: the lane pool's width (`runner.Program`); None steps each batch whole.
     """
-    from hgjax.scene import build_scene
-
     params = base_params(load_sweep(PAPER))
     scene = build_scene("concave_cube")
     with jax.default_device(device):
@@ -220,12 +222,18 @@ def main(args) -> int:
         )
     if gpus:
         g = max(results[-2:], key=lambda r: r["trials_per_s"])  # the faster GPU row
-        tests = g["probes_per_s"] * RAYS_PER_PROBE * 4608
+        pad = padded(len(build_scene("concave_cube").mesh.faces))
+        boxes = pad // geometry.CLUSTER
+        per_ray = geometry.NEAREST_CLUSTERS * geometry.CLUSTER
+        rays = g["probes_per_s"] * RAYS_PER_PROBE
+        flops = rays * (per_ray * FLOPS_PER_TEST + boxes * FLOPS_PER_BOX)
         print(
-            f"\nGPU: {tests:.3g} ray-triangle tests/s "
-            f"({RAYS_PER_PROBE} rays x 4608 triangles a probe);"
-            f" {tests * FLOPS_PER_TEST / H100_FP32_FLOPS:.1%} of the H100's FP32 peak at "
-            f"{FLOPS_PER_TEST} flops a test ({g['path']})"
+            f"\nGPU ({g['path']}): {rays:.3g} rays/s, each tested against {boxes} cluster boxes "
+            f"and {per_ray} of the {pad} triangles ({RAYS_PER_PROBE} rays a probe); "
+            f"{rays * per_ray:.3g} ray-triangle tests/s ({rays * pad:.3g}/s brute-force "
+            f"equivalent); {flops / H100_FP32_FLOPS:.1%} of the H100's FP32 peak at "
+            f"{FLOPS_PER_TEST} flops a triangle test and {FLOPS_PER_BOX} a box test "
+            "(kinematics and the rest of a probe not counted)"
         )
     if args.scaling and gpus:
         scaling(rows, gpus[0])

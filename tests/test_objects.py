@@ -249,7 +249,13 @@ def test_ray_caster_triangles_are_unit_outward(name):
     tri = geometry.triangles_from_mesh(mesh.vertices, mesh.faces, dtype=np.float64)._asdict()
     tri = {key: np.asarray(value) for key, value in tri.items()}
     n = len(mesh.faces)
+    # Rows are stored cluster by cluster; put the real ones back in the mesh's face order.
+    face = tri.pop("face")
+    assert sorted(face[face >= 0]) == list(range(n))
+    rows = np.flatnonzero(face >= 0)[np.argsort(face[face >= 0])]
     for key in ("v0", "e1", "e2", "normal"):
+        assert np.all(tri[key][face < 0] == 0), f"{key}: padding rows are degenerate"
+        tri[key] = tri[key][rows]
         assert tri[key].shape == (n, 3) and tri[key].dtype == np.float64
     np.testing.assert_allclose(np.linalg.norm(tri["normal"], axis=1), 1.0, rtol=1e-9)
     np.testing.assert_allclose(

@@ -12,6 +12,7 @@ import jax
 import pandas as pd
 import pytest
 
+from hgjax import rollout
 from hgjax.errors import UserError
 from hgjax.report import write_report
 from hgjax.runner import default_lanes, run_sweep
@@ -283,20 +284,7 @@ def _assert_finite_and_classified(table):
     # orientation_deg and perturb_deg are NaN by design for random poses: check the results.
     numeric = table.select_dtypes("number").drop(columns=["orientation_deg", "perturb_deg"])
     assert numeric.notna().all().all() and (abs(numeric) < float("inf")).all().all()
-    assert (
-        table["outcome"]
-        .isin(
-            [
-                "done",
-                "timeout_equilibrium",
-                "timeout_cycling",
-                "lost_contact",
-                "unreachable",
-                "nonfinite",
-            ]
-        )
-        .all()
-    )
+    assert table["outcome"].isin(rollout.OUTCOMES).all()
     assert (table["success"] == (table["outcome"] == "done")).all()
 
 

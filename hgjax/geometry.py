@@ -237,8 +237,8 @@ def _cast_clusters(tris: Triangles, origin, direction, length, nearest: int = NE
 
 
 FALLBACK_SHARE = 32
-"""A batch casts again up to one in this many of its rays against every triangle (at
-least 8) where the clusters leave the answer open; past that, all of them."""
+"""A batch casts the rays the clusters leave open again against every triangle, up to
+one in this many of its rays at a time (at least 8), as many times as it takes."""
 
 
 @jax.custom_batching.custom_vmap
@@ -260,34 +260,30 @@ def cast(tris: Triangles, origin: jnp.ndarray, direction: jnp.ndarray, length: j
 
 @cast.def_vmap
 def _cast_batched(size, batched, tris, origin, direction, length):
-    """`cast` over a batch (of trials): one look at the whole batch decides how many of
-    its rays need the brute-force cast, and only those get it."""
+    """`cast` over a batch (of trials): the rays the clusters leave open, across the
+    whole batch, and only those, get the brute-force cast."""
     tris_axes = jax.tree.map(lambda b: 0 if b else None, batched[0])
     ray = [
         a if b else jnp.broadcast_to(a, (size,) + a.shape)
         for a, b in zip((origin, direction, length), batched[1:], strict=True)
     ]
     hit, exact = jax.vmap(_cast_clusters, in_axes=(tris_axes, 0, 0, 0))(tris, *ray)
-    n_rays = exact.size
-    room = min(n_rays, max(8, n_rays // FALLBACK_SHARE))
-    open_rays = jnp.sum(~exact)
+    room = min(exact.size, max(8, exact.size // FALLBACK_SHARE))
+    axes = jax.tree.map(lambda ax: None if ax is None else 0, tris_axes)
+    one = lambda m, o, d, n: cast_brute(m, o[None], d[None], n[None])  # noqa: E731
 
-    def brute_all():
-        return jax.vmap(cast_brute, in_axes=(tris_axes, 0, 0, 0))(tris, *ray)
-
-    def brute_some():
-        # The open rays' (lane, ray) indices, filled up with ray 0 of lane 0, which the
-        # brute force then merely casts again.
-        (idx,) = jnp.nonzero(~exact.ravel(), size=room, fill_value=0)
+    def redo(carry):
+        """The first `room` open rays (filled up with ray 0 of lane 0, which the brute
+        force then merely casts again), cast against every triangle."""
+        hit, open_rays = carry
+        (idx,) = jnp.nonzero(open_rays.ravel(), size=room, fill_value=0)
         lane, r = idx // exact.shape[1], idx % exact.shape[1]
         mesh = jax.tree.map(lambda a, ax: a if ax is None else a[lane], tris, tris_axes)
-        one = lambda m, o, d, n: cast_brute(m, o[None], d[None], n[None])  # noqa: E731
-        axes = jax.tree.map(lambda ax: None if ax is None else 0, tris_axes)
-        redo = jax.vmap(one, in_axes=(axes, 0, 0, 0))(mesh, *(a[lane, r] for a in ray))
-        return jax.tree.map(lambda h, x: h.at[lane, r].set(x[:, 0]), hit, redo)
+        again = jax.vmap(one, in_axes=(axes, 0, 0, 0))(mesh, *(a[lane, r] for a in ray))
+        hit = jax.tree.map(lambda h, x: h.at[lane, r].set(x[:, 0]), hit, again)
+        return hit, open_rays.at[lane, r].set(False)
 
-    branch = jnp.where(open_rays == 0, 0, jnp.where(open_rays <= room, 1, 2))
-    out = jax.lax.switch(branch, [lambda: hit, brute_some, brute_all])
+    out, _ = jax.lax.while_loop(lambda c: jnp.any(c[1]), redo, (hit, ~exact))
     return out, jax.tree.map(lambda _: True, out)
 
 

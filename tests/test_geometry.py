@@ -474,9 +474,9 @@ def test_cast_equals_brute_force_exactly(name, dtype):
 
 @pytest.mark.parametrize("open_rays", ["a few", "many"])
 def test_open_rays_go_to_the_brute_force(monkeypatch, open_rays):
-    """With one cluster per ray, most rays through an object are left open: a few go
-    one by one to the brute force, many make the whole batch go; both equal it. The
-    lanes hold different objects (a batch of mixed meshes)."""
+    """With one cluster per ray, most rays through an object are left open: a few go to
+    the brute force in one round, many in several; both equal it. The lanes hold
+    different objects (a batch of mixed meshes)."""
     monkeypatch.setattr(geometry, "_cast_clusters", functools.partial(_CAST_CLUSTERS, nearest=1))
     names = ["sphere", "concave_cube", "capped_cylinder", "cube"]
     meshes = geometry.stack(

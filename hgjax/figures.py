@@ -7,10 +7,8 @@ the Okabe–Ito palette and viridis, both safe for colour-blind readers.
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 import re
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -31,67 +29,31 @@ MARKERS = ["o", "s", "^", "D", "v"]
 LINESTYLES = ["-", "--", ":", "-."]
 
 
-POOL_MIN_FIGURES = 4
-POOL_MIN_CORES = 4
-"""Figures are drawn by worker processes only for at least `POOL_MIN_FIGURES` figures on
-at least `POOL_MIN_CORES` cores: a worker's start-up (importing matplotlib, pandas and
-statsmodels: 2–3 s on a 2-core machine) costs as much as drawing several figures, and
-on 2 cores the 16 figures of the study took 17.7 s with two workers, 13.3 s without."""
-
-
-def figure_jobs(df: pd.DataFrame, out_dir: str | os.PathLike) -> list[tuple]:
-    """Every figure of every experiment, as (kind, trials, experiment, path) jobs.
+def write_figures(df: pd.DataFrame, out_dir: str | os.PathLike) -> list[Path]:
+    """Write every figure of every experiment.
 
     Per experiment: `<experiment>_success.png` (success vs step size), for experiments
     with an orientation factor `<experiment>_success_map.png` (orientation × step size
     heatmaps), and `<experiment>_time.png` (running-time boxes).
+
+    Args:
+        df: trials, one row per trial.
+        out_dir: directory to write into (created if missing).
+
+    Returns:
+        The paths written, in order.
     """
     out = Path(out_dir)
-    jobs = []
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
     for exp, g in df.groupby("experiment", sort=True):
         g = g.assign(body=body_labels(g), success=g["success"].astype(bool))
         stem = figure_stem(str(exp))
-        kinds = ["success"] + (["success_map"] if has_orientation(g) else []) + ["time"]
-        jobs += [(kind, g, str(exp), out / f"{stem}_{kind}.png") for kind in kinds]
-    return jobs
-
-
-def draw(kind: str, g: pd.DataFrame, exp: str, path: Path) -> Path:
-    """Draw and save one figure job of `figure_jobs`."""
-    make = {"success": success_figure, "success_map": success_map_figure, "time": time_figure}
-    return _save(make[kind](g, exp), path)
-
-
-def start_figures(df: pd.DataFrame, out_dir: str | os.PathLike, workers: int | None = None):
-    """Start drawing every figure (`figure_jobs`); returns a function that waits for them
-    and gives the paths written, in order.
-
-    With several figures and cores, worker processes draw them while the caller goes on
-    (the report's statistics, say); otherwise they are drawn here, now.
-    """
-    Path(out_dir).mkdir(parents=True, exist_ok=True)
-    jobs = figure_jobs(df, out_dir)
-    workers = workers or os.cpu_count() or 1
-    if workers < POOL_MIN_CORES or len(jobs) < POOL_MIN_FIGURES:
-        paths = [draw(*job) for job in jobs]
-        return lambda: paths
-    # spawn: a fresh interpreter per worker, whatever threads (JAX's) this process runs.
-    spawn = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(min(workers, len(jobs)), mp_context=spawn)
-    futures = [pool.submit(draw, *job) for job in jobs]
-
-    def wait() -> list[Path]:
-        try:
-            return [f.result() for f in futures]
-        finally:
-            pool.shutdown(cancel_futures=True)
-
-    return wait
-
-
-def write_figures(df: pd.DataFrame, out_dir: str | os.PathLike, workers=None) -> list[Path]:
-    """Write every figure of every experiment (`figure_jobs`); returns the paths in order."""
-    return start_figures(df, out_dir, workers)()
+        paths.append(_save(success_figure(g, str(exp)), out / f"{stem}_success.png"))
+        if has_orientation(g):
+            paths.append(_save(success_map_figure(g, str(exp)), out / f"{stem}_success_map.png"))
+        paths.append(_save(time_figure(g, str(exp)), out / f"{stem}_time.png"))
+    return paths
 
 
 def figure_stem(experiment: str) -> str:

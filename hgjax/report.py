@@ -15,7 +15,7 @@ from typing import Any
 import pandas as pd
 
 from hgjax.errors import UserError
-from hgjax.figures import LABELS, figure_stem, start_figures
+from hgjax.figures import LABELS, figure_stem, write_figures
 from hgjax.stats import (
     ALPHA,
     REQUIRED_COLUMNS,
@@ -44,12 +44,11 @@ def write_report(run_dir: str | os.PathLike) -> Path:
     """
     run = Path(run_dir)
     df = load_trials(run)
-    figures_done = start_figures(df, run)  # drawn by worker processes meanwhile
     summary = summary_table(df)
     stats = all_stats(df)
     _write_text(run / "summary.csv", summary.to_csv(index=False))
     _write_text(run / "stats.json", json.dumps(stats, indent=2, allow_nan=False) + "\n")
-    figures = figures_done()
+    figures = write_figures(df, run)
     md = render_report(df, stats, [p.name for p in figures], _run_info(run))
     path = run / "report.md"
     _write_text(path, md)

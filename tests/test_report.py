@@ -7,8 +7,7 @@ import pandas as pd
 import pytest
 
 from hgjax.errors import UserError
-from hgjax.figures import figure_jobs, write_figures
-from hgjax.report import load_trials, write_report
+from hgjax.report import write_report
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 FAILURES = ["timeout_equilibrium", "timeout_cycling", "lost_contact", "unreachable"]
@@ -92,17 +91,6 @@ def test_pngs_are_real(report_dir):
         data = (run / name).read_bytes()
         assert data[:8] == PNG_MAGIC, name
         assert 15_000 < len(data) < 2_000_000, (name, len(data))
-
-
-def test_figures_drawn_by_worker_processes_are_the_same_files(report_dir, tmp_path):
-    """The report's figures (drawn here: CI has 2 cores) against 4 spawned workers."""
-    run, _ = report_dir
-    trials = load_trials(run)
-    paths = write_figures(trials, tmp_path, workers=4)
-    assert [p.name for p in paths] == [job[3].name for job in figure_jobs(trials, tmp_path)]
-    assert {p.name for p in paths} == set(expected_figures())
-    for p in paths:
-        assert p.read_bytes() == (run / p.name).read_bytes(), p.name
 
 
 def test_stats_json_and_summary(report_dir):

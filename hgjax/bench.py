@@ -223,16 +223,20 @@ def main(args) -> int:
     if gpus:
         g = max(results[-2:], key=lambda r: r["trials_per_s"])  # the faster GPU row
         pad = padded(len(build_scene("concave_cube").mesh.faces))
-        boxes = pad // geometry.CLUSTER
-        per_ray = geometry.NEAREST_CLUSTERS * geometry.CLUSTER
         rays = g["probes_per_s"] * RAYS_PER_PROBE
+        if gpus[0].platform in geometry.CLUSTERED_PLATFORMS:
+            boxes = pad // geometry.CLUSTER
+            per_ray = geometry.NEAREST_CLUSTERS * geometry.CLUSTER
+            how = f"{boxes} cluster boxes and {per_ray} of the {pad} triangles"
+        else:
+            boxes, per_ray = 0, pad
+            how = f"all {pad} triangles (brute force)"
         flops = rays * (per_ray * FLOPS_PER_TEST + boxes * FLOPS_PER_BOX)
         print(
-            f"\nGPU ({g['path']}): {rays:.3g} rays/s, each tested against {boxes} cluster boxes "
-            f"and {per_ray} of the {pad} triangles ({RAYS_PER_PROBE} rays a probe); "
-            f"{rays * per_ray:.3g} ray-triangle tests/s ({rays * pad:.3g}/s brute-force "
-            f"equivalent); {flops / H100_FP32_FLOPS:.1%} of the H100's FP32 peak at "
-            f"{FLOPS_PER_TEST} flops a triangle test and {FLOPS_PER_BOX} a box test "
+            f"\nGPU ({g['path']}): {rays:.3g} rays/s ({RAYS_PER_PROBE} a probe), each tested "
+            f"against {how}: {rays * per_ray:.3g} ray-triangle tests/s "
+            f"({rays * pad:.3g}/s brute-force equivalent); {flops / H100_FP32_FLOPS:.1%} of the "
+            f"H100's FP32 peak at {FLOPS_PER_TEST} flops a triangle test, {FLOPS_PER_BOX} a box "
             "(kinematics and the rest of a probe not counted)"
         )
     if args.scaling and gpus:

@@ -241,27 +241,42 @@ FALLBACK_SHARE = 32
 one in this many of its rays at a time (at least 8), as many times as it takes."""
 
 
-@jax.custom_batching.custom_vmap
+CLUSTERED_PLATFORMS = ("cpu",)
+"""Platforms whose casts go through the clusters; elsewhere every ray tests every
+triangle. The clusters were measured on the CPU only (PERFORMANCE.md, v5); GPUs keep
+the brute force, which was measured there, until the clusters have run on one."""
+
+
 def cast(tris: Triangles, origin: jnp.ndarray, direction: jnp.ndarray, length: jnp.ndarray) -> Hit:
     """First intersection of each segment origin + t·direction, 0 < t <= length.
 
     Both faces of a triangle count (a ray from inside the object hits its wall); on a
-    tie, the triangle stored first. Equal to `cast_brute` (see the module's docstring).
+    tie, the triangle stored first. `cast_clustered` on `CLUSTERED_PLATFORMS`, else
+    `cast_brute`: the same answer either way.
 
     Args:
       tris: the mesh (T triangles) in the same frame as the rays.
       origin: (R, 3) m. direction: (R, 3) unit. length: (R,) m.
     """
+    clustered = {platform: cast_clustered for platform in CLUSTERED_PLATFORMS}
+    return jax.lax.platform_dependent(
+        tris, origin, direction, length, **clustered, default=cast_brute
+    )
+
+
+@jax.custom_batching.custom_vmap
+def cast_clustered(tris: Triangles, origin, direction, length) -> Hit:
+    """`cast` through the clusters (see the module's docstring); equal to `cast_brute`."""
     hit, exact = _cast_clusters(tris, origin, direction, length)
     return jax.lax.cond(
         jnp.all(exact), lambda: hit, lambda: cast_brute(tris, origin, direction, length)
     )
 
 
-@cast.def_vmap
+@cast_clustered.def_vmap
 def _cast_batched(size, batched, tris, origin, direction, length):
-    """`cast` over a batch (of trials): the rays the clusters leave open, across the
-    whole batch, and only those, get the brute-force cast."""
+    """`cast_clustered` over a batch (of trials): the rays the clusters leave open,
+    across the whole batch, and only those, get the brute-force cast."""
     tris_axes = jax.tree.map(lambda b: 0 if b else None, batched[0])
     ray = [
         a if b else jnp.broadcast_to(a, (size,) + a.shape)

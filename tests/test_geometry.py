@@ -509,3 +509,22 @@ def test_open_rays_go_to_the_brute_force(monkeypatch, open_rays):
 
 
 _CAST_CLUSTERS = geometry._cast_clusters
+
+
+def test_cast_takes_the_clusters_on_the_platforms_listed(monkeypatch):
+    """On the CPU (listed), `cast` answers through `_cast_clusters`: a stand-in that
+    claims every ray misses, exactly, makes it miss; `cast_brute` still hits."""
+    assert jax.default_backend() in geometry.CLUSTERED_PLATFORMS
+
+    def miss(tris, origin, direction, length, nearest=geometry.NEAREST_CLUSTERS):
+        hit, _ = _CAST_CLUSTERS(tris, origin, direction, length, nearest)
+        gone = hit._replace(hit=jnp.zeros_like(hit.hit), dist=length, face=-jnp.ones_like(hit.face))
+        return gone, jnp.ones_like(hit.hit)
+
+    monkeypatch.setattr(geometry, "_cast_clusters", miss)
+    tris = scene.build_scene("cube").triangles(pad_to=512)
+    rays = (jnp.array([[0.1, 0.001, 0.002]]), jnp.array([[-1.0, 0.0, 0.0]]), jnp.array([0.2]))
+    assert bool(geometry.cast_brute(tris, *rays).hit[0])
+    assert not bool(jax.jit(geometry.cast)(tris, *rays).hit[0])
+    batched = jax.jit(jax.vmap(geometry.cast, in_axes=(None, 0, 0, 0)))
+    assert not bool(batched(tris, *(a[None] for a in rays)).hit[0, 0])

@@ -6,13 +6,14 @@ actual triangles (Möller–Trumbore). `mjx.ray` does the same brute-force test 
 back neither the face nor its normal; here the triangles are data, not model constants,
 so one compiled rollout serves every object and scale padded to the same size.
 
-A cast does not test every triangle. The triangles are grouped into clusters of
-`CLUSTER` neighbours (a median split of their centroids) with padded bounding boxes; a
-ray is tested against every box, then against the triangles of the `NEAREST_CLUSTERS`
-boxes it enters first. That answer is exact whenever the ray enters no more boxes, or
-its hit comes before the next box's entry; the few rays of a batch for which neither
-holds are cast again against every triangle (`cast_brute`), so `cast` always returns
-what `cast_brute` does, face and tie-break included.
+On the platforms of `CLUSTERED_PLATFORMS` a cast does not test every triangle (elsewhere
+it does: `cast_brute`). The triangles are grouped into clusters of `CLUSTER` neighbours
+(a median split of their centroids) with padded bounding boxes; a ray is tested against
+every box, then against the triangles of the `NEAREST_CLUSTERS` boxes it enters first.
+That answer is exact whenever the ray enters no more boxes, or its hit comes before the
+next box's entry; the few rays of a batch for which neither holds are cast again
+against every triangle, so the answer is always what `cast_brute` gives, face and
+tie-break included.
 """
 
 from __future__ import annotations

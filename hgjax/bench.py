@@ -30,7 +30,6 @@ from hgjax.runner import (
     POOL_MIN_CHUNK,
     Program,
     base_params,
-    default_lanes,
     padded,
     result_columns,
     trial_inputs,
@@ -64,7 +63,6 @@ _WORKER = {}
 def _serial_init():
     """Build the scene once per worker process, outside the timed part."""
     from hgjax import serial
-    from hgjax.scene import build_scene
 
     scene = build_scene("concave_cube")
     _WORKER.update(
@@ -156,6 +154,12 @@ def run_hgjax(rows, device, batch: int | None = None, pad: int | None = None, la
     return table, wall, program.compile_s, peak
 
 
+def _pool_lanes(device, n: int) -> int:
+    """The pool width the runner gives `n` trials on `device` (`runner.POOL_LANES`), also
+    where the runner would step so few as one batch: the bench shows the pool anyway."""
+    return max(1, min(POOL_LANES[device.platform][1], n // POOL_MIN_CHUNK))
+
+
 def main(args) -> int:
     quick = args.quick
     n_all = args.trials or (64 if quick else 2800)
@@ -190,12 +194,12 @@ def main(args) -> int:
     cpu = jax.devices("cpu")[0]
     t, w, c, m = run_hgjax(ref_rows, cpu)
     add("hgjax, CPU, one batch", t, w, c, m, len(ref_rows))
-    lanes = max(1, min(POOL_LANES["cpu"][1], len(ref_rows) // POOL_MIN_CHUNK))
+    lanes = _pool_lanes(cpu, len(ref_rows))
     t, w, c, m = run_hgjax(ref_rows, cpu, lanes=lanes)
     add(f"hgjax, CPU, {lanes}-lane pool", t, w, c, m, len(ref_rows))
     gpus = [d for d in jax.devices() if d.platform == "gpu"]
     if gpus:
-        lanes = default_lanes(gpus[:1], len(rows)) or max(1, len(rows) // POOL_MIN_CHUNK)
+        lanes = _pool_lanes(gpus[0], len(rows))
         t, w, c, m = run_hgjax(rows, gpus[0], lanes=lanes)
         add(f"hgjax, GPU, {lanes}-lane pool", t, w, c, m, len(rows))
         t, w, c, m = run_hgjax(rows, gpus[0])

@@ -285,7 +285,6 @@ def _cast_batched(size, batched, tris, origin, direction, length):
     ]
     hit, exact = jax.vmap(_cast_clusters, in_axes=(tris_axes, 0, 0, 0))(tris, *ray)
     room = min(exact.size, max(8, exact.size // FALLBACK_SHARE))
-    axes = jax.tree.map(lambda ax: None if ax is None else 0, tris_axes)
     one = lambda m, o, d, n: cast_brute(m, o[None], d[None], n[None])  # noqa: E731
 
     def redo(carry):
@@ -295,7 +294,7 @@ def _cast_batched(size, batched, tris, origin, direction, length):
         (idx,) = jnp.nonzero(open_rays.ravel(), size=room, fill_value=0)
         lane, r = idx // exact.shape[1], idx % exact.shape[1]
         mesh = jax.tree.map(lambda a, ax: a if ax is None else a[lane], tris, tris_axes)
-        again = jax.vmap(one, in_axes=(axes, 0, 0, 0))(mesh, *(a[lane, r] for a in ray))
+        again = jax.vmap(one, in_axes=(tris_axes, 0, 0, 0))(mesh, *(a[lane, r] for a in ray))
         hit = jax.tree.map(lambda h, x: h.at[lane, r].set(x[:, 0]), hit, again)
         return hit, open_rays.at[lane, r].set(False)
 

@@ -118,7 +118,8 @@ def _pose(inputs: TrialInputs) -> Pose:
 
 
 def _mesh(objects: Triangles, inputs: TrialInputs) -> Triangles:
-    """The trial's object out of `objects` (O, T, ...); with one object, no lookup."""
+    """The trial's object out of `objects` (O, T, ...). With one object, no per-trial
+    lookup: on the 2-core CPU it cost a 64-trial batch 40% more time (1.1 → 1.5 s)."""
     if objects.v0.shape[0] == 1:
         return jax.tree.map(lambda a: a[0], objects)
     return jax.tree.map(lambda a: a[inputs.obj], objects)

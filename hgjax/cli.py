@@ -144,7 +144,8 @@ def parser() -> argparse.ArgumentParser:
         "--lanes",
         type=_positive_int,
         help="trials stepped at once; a lane whose trial ends takes the chunk's next "
-        "(default: 32 per CPU device for chunks of 128 or more; else the whole chunk)",
+        "(default: a lane per 4 trials, 32 per CPU device and 512-4096 per GPU; "
+        "a chunk with too few trials for that steps whole)",
     )
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument(

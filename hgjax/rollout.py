@@ -49,6 +49,8 @@ OUTCOMES = (
     "unreachable",
     "nonfinite",
 )
+NO_OUTCOME = -1
+"""`Result.outcome` of a trial still running: only `trace` with too few probes gives it."""
 
 
 class TrialInputs(NamedTuple):
@@ -80,7 +82,7 @@ class Trial(NamedTuple):
 class Result(NamedTuple):
     """What a finished trial reports."""
 
-    outcome: jnp.ndarray  # () int32 index into OUTCOMES
+    outcome: jnp.ndarray  # () int32 index into OUTCOMES, or NO_OUTCOME
     time_s: jnp.ndarray  # () simulated seconds
     n_probes: jnp.ndarray  # () int32
     recoveries: jnp.ndarray  # () int32
@@ -218,7 +220,7 @@ def result(s: Trial, inputs: TrialInputs, params: ControllerParams) -> Result:
     f_n, m_n = controller.net_wrench(s.x, s.n)
     spread = jnp.max(jnp.linalg.norm(s.history - jnp.mean(s.history, axis=0), axis=-1))
     stuck = spread < STUCK_FRACTION * inputs.step_size
-    by_status = jnp.array([0, 0, 1, 3, 4, 5], jnp.int32)  # Status -> OUTCOMES index
+    by_status = jnp.array([NO_OUTCOME, 0, 1, 3, 4, 5], jnp.int32)  # Status -> OUTCOMES index
     outcome = by_status[s.status] + jnp.where((s.status == Status.TIMEOUT) & ~stuck, 1, 0)
     return Result(
         outcome=outcome.astype(jnp.int32),
@@ -263,7 +265,7 @@ def trace(
     """A trial with its whole per-probe record: (Result, Record), record index 0 = first touch.
 
     `probes` must be at least `max_probes(params)` for the trial to finish inside the
-    record; a trial still running at the end has no outcome of its own (status RUNNING).
+    record; a trial still running at the end has outcome `NO_OUTCOME` (status RUNNING).
     """
 
     def snap(s: Trial):

@@ -143,3 +143,38 @@ def test_lane_pool_gives_every_trial_the_result_of_one_batch(objects):
         np.testing.assert_allclose(
             getattr(pooled, name), getattr(one, name), rtol=1e-12, atol=1e-15, err_msg=name
         )
+
+
+@pytest.mark.parametrize(
+    "status, spread, outcome",
+    [
+        (rollout.Status.RUNNING, 0.0, None),
+        (rollout.Status.DONE, 0.0, "done"),
+        (rollout.Status.TIMEOUT, 0.0, "timeout_equilibrium"),
+        (rollout.Status.TIMEOUT, 0.01, "timeout_cycling"),
+        (rollout.Status.LOST, 0.0, "lost_contact"),
+        (rollout.Status.UNREACHABLE, 0.0, "unreachable"),
+        (rollout.Status.NONFINITE, 0.0, "nonfinite"),
+    ],
+)
+def test_each_status_ends_as_its_outcome(status, spread, outcome):
+    """A trial still running (a `trace` cut short) has no outcome, rather than "done"."""
+    x = jnp.array([[0.03, 0.0, 0.0], [-0.03, 0.0, 0.0]])
+    history = jnp.broadcast_to(x, (rollout.HISTORY, 2, 3)).at[0, :, 0].add(spread)
+    s = rollout.Trial(
+        q=jnp.zeros(4),
+        x=x,
+        n=jnp.sign(x),
+        fingers=None,
+        t=jnp.asarray(1.0),
+        probes=jnp.asarray(3),
+        recoveries=jnp.asarray(0),
+        status=jnp.asarray(int(status)),
+        key=None,
+        history=history,
+    )
+    inputs = rollout.TrialInputs(
+        quat=None, pos=None, step_size=jnp.asarray(0.002), switching=None, seed=None, obj=None
+    )
+    got = int(rollout.result(s, inputs, PARAMS).outcome)
+    assert got == (rollout.NO_OUTCOME if outcome is None else rollout.OUTCOMES.index(outcome))

@@ -55,6 +55,7 @@ def make_hand() -> Hand:
     )
 
 
+@jax.jit  # traced once, then reused by every call site (first touch, probe): half the trace
 def _data(hand: Hand, q: jnp.ndarray) -> mjx.Data:
     d = mjx.make_data(hand.model).replace(qpos=q.astype(hand.model.qpos0.dtype))
     return mjx.kinematics(hand.model, d)

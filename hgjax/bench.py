@@ -22,6 +22,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pandas as pd
+import trimesh
 
 from hgjax import geometry, kinematics
 from hgjax.geometry import stack
@@ -29,6 +30,7 @@ from hgjax.runner import (
     POOL_MIN_CHUNK,
     Program,
     base_params,
+    default_lanes,
     padded,
     pool_bounds,
     result_columns,
@@ -118,16 +120,18 @@ def run_serial(rows: pd.DataFrame, workers: int):
     return table, wall, rss
 
 
-def run_hgjax(rows, device, batch: int | None = None, pad: int | None = None, lanes=None):
+def run_hgjax(rows, device, batch: int | None = None, lanes=None, mesh=None):
     """Outcomes, wall time after compile, compile time and peak device memory (MiB).
 
     lanes: the lane pool's width (`runner.Program`); None steps each batch whole.
+    mesh: (vertices, faces) in place of the concave cube's own.
     """
     params = base_params(load_sweep(PAPER))
     scene = build_scene("concave_cube")
+    vertices, faces = mesh or (scene.mesh.vertices, scene.mesh.faces)
     with jax.default_device(device):
         hand = kinematics.make_hand()
-        objects = stack([scene.triangles(pad_to=pad or padded(len(scene.mesh.faces)))])
+        objects = stack([geometry.triangles_from_mesh(vertices, faces, padded(len(faces)))])
         size = batch or len(rows)
         chunks = [rows.iloc[i : i + size] for i in range(0, len(rows), size)]
         inputs = [trial_inputs(c, size) for c in chunks]
@@ -238,23 +242,55 @@ def main(args) -> int:
             f"H100's FP32 peak at {FLOPS_PER_TEST} flops a triangle test, {FLOPS_PER_BOX} a box "
             "(kinematics and the rest of a probe not counted)"
         )
-    if args.scaling and gpus:
-        scaling(rows, gpus[0])
+    scaled = scaling(rows, gpus[0]) if args.scaling and gpus else None
     if args.json:
-        Path(args.json).write_text(
-            json.dumps([{k: v for k, v in r.items() if k != "table"} for r in results], indent=2)
-        )
+        paths = [{k: v for k, v in r.items() if k != "table"} for r in results]
+        Path(args.json).write_text(json.dumps({"paths": paths, "scaling": scaled}, indent=2))
     return 0
 
 
-def scaling(rows: pd.DataFrame, device) -> None:
-    """trials/s and peak memory against batch size, and cost per trial against triangles."""
-    print(f"\n{'batch':>7} {'trials/s':>10} {'peak MiB':>9}")
-    for b in (256, 2800, 16384, 65536):
+SCALING_BATCHES = (256, 2800, 16384, 65536)
+SCALING_SUBDIVISIONS = (0, 1, 2)
+"""Times the concave cube's triangles are each split in four (same surface, 4x as many)."""
+
+
+def scaling(
+    rows: pd.DataFrame,
+    device,
+    batches=SCALING_BATCHES,
+    subdivisions=SCALING_SUBDIVISIONS,
+) -> list[dict]:
+    """trials/s and peak memory against batch size, and cost per trial against triangles.
+
+    Each batch runs as the runner would run a chunk of that size (`runner.default_lanes`).
+    The triangle counts are the concave cube subdivided (`trimesh.remesh.subdivide`): the
+    same flat faces cut finer, so the trials should end as on the mesh itself (printed).
+    """
+    out = []
+    print(f"\n{'batch':>7} {'lanes':>6} {'trials/s':>10} {'peak MiB':>9} {'compile s':>9}")
+    for b in batches:
         reps = rows.iloc[np.arange(b) % len(rows)]
-        t, w, c, m = run_hgjax(reps, device, batch=b)
-        print(f"{b:>7} {b / w:>10.0f} {m:>9.0f}   (compile {c:.1f} s)")
-    print(f"\n{'triangles':>9} {'us/trial':>9}")
-    for pad in (4608, 9216, 18432):
-        t, w, c, m = run_hgjax(rows, device, pad=pad)
-        print(f"{pad:>9} {w / len(rows) * 1e6:>9.1f}")
+        lanes = default_lanes([device], b)
+        t, w, c, m = run_hgjax(reps, device, batch=b, lanes=lanes)
+        print(f"{b:>7} {lanes or '-':>6} {b / w:>10.0f} {m:>9.0f} {c:>9.1f}")
+        out.append({"batch": b, "lanes": lanes, "trials_per_s": b / w, "peak_mib": m})
+    mesh = build_scene("concave_cube").mesh
+    vertices, faces = mesh.vertices, mesh.faces
+    lanes, base = default_lanes([device], len(rows)), None
+    print(f"\n{'triangles':>9} {'us/trial':>9} {'peak MiB':>9} {'agree':>7}")
+    for k in subdivisions:
+        if k:
+            vertices, faces = trimesh.remesh.subdivide(vertices, faces)
+        t, w, c, m = run_hgjax(rows, device, lanes=lanes, mesh=(vertices, faces))
+        base = t if base is None else base
+        agree = float(np.mean(base["outcome"].to_numpy() == t["outcome"].to_numpy()))
+        print(f"{len(faces):>9} {w / len(rows) * 1e6:>9.1f} {m:>9.0f} {agree:>7.1%}")
+        out.append(
+            {
+                "triangles": len(faces),
+                "us_per_trial": w / len(rows) * 1e6,
+                "peak_mib": m,
+                "agreement": agree,
+            }
+        )
+    return out

@@ -528,3 +528,24 @@ def test_cast_takes_the_clusters_on_the_platforms_listed(monkeypatch):
     assert not bool(jax.jit(geometry.cast)(tris, *rays).hit[0])
     batched = jax.jit(jax.vmap(geometry.cast, in_axes=(None, 0, 0, 0)))
     assert not bool(batched(tris, *(a[None] for a in rays)).hit[0, 0])
+
+
+def test_a_subdivided_mesh_gives_the_same_hits(dtype):
+    """The concave cube with every triangle split in four (bench --scaling's finer meshes)
+    is the same surface: rays hit it at the same distances with the same normals."""
+    mesh = _mesh("concave_cube")
+    fine = trimesh.remesh.subdivide(mesh.vertices, mesh.faces)
+    assert len(fine[1]) == 4 * len(mesh.faces)
+    o, d, n = _probe_like_rays("concave_cube", 300, seed=2)
+    o2, d2, _ = _rays("concave_cube")
+    origin, direction = np.concatenate([o, o2]), np.concatenate([d, d2])
+    length = np.concatenate([n, np.full(len(o2), 0.08)])
+    args = [_jnp(a, dtype) for a in (origin, direction, length)]
+    hits = [
+        geometry.cast_jit(geometry.triangles_from_mesh(v, f, dtype=dtype), *args)
+        for v, f in ((mesh.vertices, mesh.faces), fine)
+    ]
+    (coarse, finer) = [jax.tree.map(np.asarray, h) for h in hits]
+    np.testing.assert_array_equal(finer.hit, coarse.hit)
+    np.testing.assert_allclose(finer.dist, coarse.dist, atol=DIST_TOL[dtype])
+    np.testing.assert_allclose(finer.normal, coarse.normal, atol=NORMAL_TOL[dtype])

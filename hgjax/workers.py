@@ -7,6 +7,7 @@ and let their imports run beside its own start-up, compile and trials.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import multiprocessing
 import multiprocessing.connection
@@ -44,9 +45,14 @@ class Workers:
         context = multiprocessing.get_context("forkserver")
         context.set_forkserver_preload(modules)
         self._pool = ProcessPoolExecutor(self.processes, mp_context=context, initializer=_start)
-        self._pool.submit(int)  # starts the server now
+        # The server now, in a thread: starting the workers waits for its imports.
+        threading.Thread(target=self._launch, daemon=True).start()
         for name in modules:  # the caller uses them too, once the workers are done
             threading.Thread(target=importlib.import_module, args=(name,), daemon=True).start()
+
+    def _launch(self) -> None:
+        with contextlib.suppress(RuntimeError):  # closed before its workers were up
+            self._pool.submit(int)
 
     def submit(self, fn, *args) -> Future:
         return self._pool.submit(fn, *args)

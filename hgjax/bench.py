@@ -139,7 +139,7 @@ def run_hgjax(rows, device, batch: int | None = None, lanes=None, mesh=None):
         program(hand, objects, inputs[0], params)  # warm: first call moves the constants
         t0 = time.perf_counter()
         cols = [
-            result_columns(program(hand, objects, i, params), len(c))
+            result_columns(program(hand, objects, i, params, len(c)), len(c))
             for c, i in zip(chunks, inputs, strict=True)
         ]
         wall = time.perf_counter() - t0

@@ -332,6 +332,7 @@ def pool(
     params: ControllerParams,
     lanes: int,
     segment: int = SEGMENT,
+    count=None,
 ) -> Result:
     """`batch` of N trials stepped on `lanes` lanes: a lane whose trial ends takes the next.
 
@@ -342,8 +343,13 @@ def pool(
     are written out and the free lanes start the next trials of the queue (their first
     touch). Each trial still goes init, then step until it ends, exactly as in
     `simulate`, so the results are those of `batch`.
+
+    count: how many of the N trials to run (may be traced; default all): the first
+    `count`, the rest being padding that fills a compiled size. Their rows of the result
+    are zeros.
     """
     n = inputs.step_size.shape[0]
+    count = jnp.int32(n) if count is None else jnp.clip(count, 0, n).astype(jnp.int32)
     advance = jax.vmap(lambda i, s: step(hand, objects, i, params, s))
     start = jax.vmap(lambda i: init(hand, objects, i, params))
     finish = jax.vmap(lambda s, i: result(s, i, params))
@@ -365,11 +371,11 @@ def pool(
         free = s.status != Status.RUNNING
         out = write(out, s, trial, free)
         cand = queued + jnp.cumsum(free, dtype=jnp.int32) - 1
-        new = free & (cand < n)
+        new = free & (cand < count)
         trial = jnp.where(new, cand, jnp.where(free, -1, trial))
         fresh = start(take(inputs, jnp.maximum(trial, 0)))
         s = _where_lanes(new, fresh, s)
-        return s, trial, jnp.minimum(queued + jnp.sum(free, dtype=jnp.int32), n), out
+        return s, trial, jnp.minimum(queued + jnp.sum(free, dtype=jnp.int32), count), out
 
     def run_segment(s, trial):
         def body(c):
@@ -386,13 +392,13 @@ def pool(
     def body(carry):
         s, trial, queued, out = carry
         free = s.status != Status.RUNNING
-        need = (queued < n) & ((jnp.mean(free) >= REFILL_FRACTION) | jnp.all(free))
+        need = (queued < count) & ((jnp.mean(free) >= REFILL_FRACTION) | jnp.all(free))
         s, trial, queued, out = jax.lax.cond(need, refill, lambda c: c, (s, trial, queued, out))
         return run_segment(s, trial), trial, queued, out
 
     def more(carry):
         s, _, queued, _ = carry
-        return (queued < n) | jnp.any(s.status == Status.RUNNING)
+        return (queued < count) | jnp.any(s.status == Status.RUNNING)
 
     carry = (s0, jnp.full(lanes, -1, jnp.int32), jnp.int32(0), out)
     s, trial, _, out = jax.lax.while_loop(more, body, carry)

@@ -149,33 +149,51 @@ def result_columns(res: rollout.Result, n: int) -> dict[str, np.ndarray]:
 def batch_function(devices: list, lanes: int | None = None):
     """The batched rollout over `devices`, and how to place its arguments there.
 
-    lanes: None steps every trial of a chunk at once (`rollout.batch`); a number, a
-    lane pool of that many lanes in all (`rollout.pool`), shared among the devices.
+    The rollout is fn(hand, objects, inputs, params, count): `count` (int32) is how many
+    of the chunk's trials are real, the rest padding it to the compiled size.
+    lanes: None steps every trial of a chunk at once (`rollout.batch`, padding included);
+    a number, a lane pool of that many lanes in all (`rollout.pool`), shared among the
+    devices, which runs no padding.
     One device: plain `jit`. Several: `shard_map` over a `Mesh` of the trial axis, each
     device running its own share (its own while loop) on replicated scene data.
     """
-    fn = rollout.batch
-    if lanes is not None:
-        fn = partial(rollout.pool, lanes=max(1, lanes // len(devices)))
+    if lanes is None:
+
+        def fn(hand, objects, inputs, params, count):
+            return rollout.batch(hand, objects, inputs, params)
+    else:
+        width = max(1, lanes // len(devices))
+
+        def fn(hand, objects, inputs, params, count):
+            return rollout.pool(hand, objects, inputs, params, width, count=count)
+
     if len(devices) == 1:
         return jax.jit(fn), lambda *args: args
     mesh = Mesh(np.asarray(devices), ("trials",))
     trials, whole = PartitionSpec("trials"), PartitionSpec()
+
+    def share(hand, objects, inputs, params, count):
+        """A device's share: its block of the trials, and how many of them are real."""
+        size = inputs.step_size.shape[0]
+        mine = jnp.clip(count - jax.lax.axis_index("trials") * size, 0, size)
+        return fn(hand, objects, inputs, params, mine)
+
     sharded = jax.shard_map(
-        fn,
+        share,
         mesh=mesh,
-        in_specs=(whole, whole, trials, whole),
+        in_specs=(whole, whole, trials, whole, whole),
         out_specs=trials,
         check_vma=False,
     )
     rep, split = NamedSharding(mesh, whole), NamedSharding(mesh, trials)
 
-    def place(hand, objects, inputs, params):
+    def place(hand, objects, inputs, params, count):
         return (
             jax.device_put(hand, rep),
             jax.device_put(objects, rep),
             jax.device_put(inputs, split),
             jax.device_put(params, rep),
+            jax.device_put(count, rep),
         )
 
     return jax.jit(sharded), place
@@ -189,15 +207,21 @@ class Program:
 
     def __init__(self, devices, hand, objects, inputs, params, lanes: int | None = None):
         t0 = time.perf_counter()
-        if lanes is not None and lanes >= inputs.step_size.shape[0]:
+        self.size = inputs.step_size.shape[0]
+        if lanes is not None and lanes >= self.size:
             lanes = None
         self.lanes = lanes
         fn, self.place = batch_function(devices, lanes)
-        self.compiled = fn.lower(*self.place(hand, objects, inputs, params)).compile()
+        args = self.place(hand, objects, inputs, params, jnp.int32(self.size))
+        self.compiled = fn.lower(*args).compile()
         self.compile_s = time.perf_counter() - t0
 
-    def __call__(self, hand, objects, inputs, params):
-        return jax.block_until_ready(self.compiled(*self.place(hand, objects, inputs, params)))
+    def __call__(self, hand, objects, inputs, params, count: int | None = None):
+        """Results of the chunk `inputs`, whose first `count` trials are real (default all)."""
+        count = jnp.int32(self.size if count is None else count)
+        return jax.block_until_ready(
+            self.compiled(*self.place(hand, objects, inputs, params, count))
+        )
 
 
 def _atomic_write(path: Path, write) -> None:
@@ -300,7 +324,7 @@ def run_sweep(
                     devices, hand, objects, inputs, params, lanes or default_lanes(devices, size)
                 )
                 bar.set_postfix_str(f"compiled in {program.compile_s:.1f} s")
-            res = program(hand, objects, inputs, params)
+            res = program(hand, objects, inputs, params, len(rows))
             table = rows.assign(**result_columns(res, len(rows)))
             first, last = int(rows["trial_id"].iloc[0]), int(rows["trial_id"].iloc[-1])
             path = out / "chunks" / f"{first:07d}-{last:07d}.parquet"

@@ -121,7 +121,7 @@ def test_a_batch_of_mixed_objects_gives_each_trial_its_result_alone(objects):
 def test_lane_pool_gives_every_trial_the_result_of_one_batch(objects):
     """7 trials of two objects on 2 lanes, looked at every 3 probes: refills, trials that
     end mid-segment and idle lanes at the end all happen; each trial ends as it does in
-    one batch."""
+    one batch, and a pool told to run the first 4 runs no other."""
     hand = kinematics.make_hand()
     n = 7
     inputs = _inputs(
@@ -132,17 +132,27 @@ def test_lane_pool_gives_every_trial_the_result_of_one_batch(objects):
     )
     params = PARAMS.replace(t_max=60.0)  # short trials, some of them timeouts
     one = jax.jit(rollout.batch)(hand, objects, inputs, params)
-    pool = jax.jit(lambda *a: rollout.pool(*a, lanes=2, segment=3))
-    pooled = pool(hand, objects, inputs, params)
+    pool = jax.jit(lambda *a: rollout.pool(*a[:4], lanes=2, segment=3, count=a[4]))
     assert len(set(np.asarray(one.n_probes))) > 2, "trials should end at different probes"
-    for name in ("outcome", "n_probes", "recoveries"):
-        np.testing.assert_array_equal(getattr(pooled, name), getattr(one, name), err_msg=name)
-    # float64 on both sides; XLA may round the same arithmetic differently in the last
-    # bit in two programs (vectorised or not), so values agree to rounding.
-    for name in ("time_s", "force_residual", "moment_residual", "x", "n"):
-        np.testing.assert_allclose(
-            getattr(pooled, name), getattr(one, name), rtol=1e-12, atol=1e-15, err_msg=name
-        )
+    # All 7, then the first 4 alone (the rest padding a chunk, never run: zero rows).
+    for count in (n, 4):
+        pooled = jax.tree.map(np.asarray, pool(hand, objects, inputs, params, count))
+        for name in rollout.Result._fields:
+            np.testing.assert_array_equal(getattr(pooled, name)[count:], 0, err_msg=name)
+        for name in ("outcome", "n_probes", "recoveries"):
+            np.testing.assert_array_equal(
+                getattr(pooled, name)[:count], getattr(one, name)[:count], err_msg=name
+            )
+        # float64 on both sides; XLA may round the same arithmetic differently in the
+        # last bit in two programs (vectorised or not), so values agree to rounding.
+        for name in ("time_s", "force_residual", "moment_residual", "x", "n"):
+            np.testing.assert_allclose(
+                getattr(pooled, name)[:count],
+                getattr(one, name)[:count],
+                rtol=1e-12,
+                atol=1e-15,
+                err_msg=name,
+            )
 
 
 @pytest.mark.parametrize(

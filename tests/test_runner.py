@@ -67,12 +67,12 @@ def runs(tmp_path_factory):
 
 
 def test_a_lane_pool_changes_no_outcome(runs, tmp_path):
-    """Chunks of 8 stepped on 3 lanes end as the chunks stepped whole: the same outcome,
-    probes and recoveries; values equal to float32 rounding (two programs may round the
-    same sum differently in the last bit)."""
+    """Chunks of 6 (the last padded: 4 trials) stepped on 3 lanes end as chunks of 8
+    stepped whole: the same outcome, probes and recoveries; values equal to float32
+    rounding (two programs may round the same sum differently in the last bit)."""
     sweep, _, b = runs
     pooled = run_sweep(
-        sweep, tmp_path / "lanes3", chunk_size=8, lanes=3, progress=False, report=False
+        sweep, tmp_path / "lanes3", chunk_size=6, lanes=3, progress=False, report=False
     )
     assert json.loads((pooled / "run.json").read_text())["lanes"] == 3
     tp, tb = pd.read_parquet(pooled / "trials.parquet"), pd.read_parquet(b / "trials.parquet")
@@ -241,8 +241,10 @@ def _run_cli(args, env=None, timeout=400):
     )
 
 
-@pytest.mark.parametrize("devices", [2, 4])
-def test_sharding_over_devices_changes_no_trial(runs, tmp_path, devices):
+@pytest.mark.parametrize("devices, chunk", [(2, 6), (4, 12)])
+def test_sharding_over_devices_changes_no_trial(runs, tmp_path, devices, chunk):
+    """Each device steps its share of a chunk on a lane of its own. The last chunk (4 of
+    16 trials) is mostly padding: a device's share may be part real or none."""
     _, a, _ = runs
     (tmp_path / "tiny.toml").write_text(TINY)
     out = tmp_path / "run"
@@ -254,7 +256,9 @@ def test_sharding_over_devices_changes_no_trial(runs, tmp_path, devices):
             "--out",
             str(out),
             "--chunk-size",
-            "4",
+            str(chunk),
+            "--lanes",
+            str(devices),
             "--no-progress",
             "--no-report",
         ],
@@ -262,10 +266,12 @@ def test_sharding_over_devices_changes_no_trial(runs, tmp_path, devices):
     )
     assert r.returncode == 0, r.stderr
     assert f"devices: {devices}" in r.stdout
+    assert json.loads((out / "run.json").read_text())["lanes"] == devices
     assert not (out / "report.md").exists() and "report.md" not in r.stdout  # --no-report
-    pd.testing.assert_frame_equal(
-        pd.read_parquet(a / "trials.parquet"), pd.read_parquet(out / "trials.parquet")
-    )
+    tp, ta = pd.read_parquet(out / "trials.parquet"), pd.read_parquet(a / "trials.parquet")
+    exact = ta.select_dtypes(exclude="float").columns
+    pd.testing.assert_frame_equal(tp[exact], ta[exact])
+    pd.testing.assert_frame_equal(tp, ta, check_exact=False, rtol=1e-5, atol=1e-7)
 
 
 STUDY = _sphere_and_concave_cube("small_study", seed=3, trials=4, steps="[2, 4]", angles="[0, 30]")

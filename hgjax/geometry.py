@@ -179,41 +179,56 @@ def _hit_distances(v0, e1, e2, origin, direction, length):
     return jnp.where(valid, t, jnp.inf)
 
 
-def _first_hit(tris: Triangles, dist, row, length) -> Hit:
-    """The `Hit` of each ray from its nearest distance and the row of `tris` hit there."""
+def _first_hit(objects: Triangles, obj, dist, row, length) -> Hit:
+    """The `Hit` of each ray from its nearest distance and the row of `objects[obj]` hit
+    there."""
     hit = jnp.isfinite(dist)
     row = jnp.where(hit, row, 0)
     return Hit(
         hit=hit,
         dist=jnp.where(hit, dist, length),
-        face=jnp.where(hit, tris.face[row], -1).astype(jnp.int32),
-        normal=jnp.where(hit[:, None], tris.normal[row], 0.0),
+        face=jnp.where(hit, objects.face[obj, row], -1).astype(jnp.int32),
+        normal=jnp.where(hit[:, None], objects.normal[obj, row], 0.0),
     )
+
+
+def _one(tris: Triangles) -> Triangles:
+    """A mesh as a stack of one (its arrays (1, T, ...))."""
+    return jax.tree.map(lambda a: a[None], tris)
 
 
 def cast_brute(tris: Triangles, origin, direction, length) -> Hit:
     """`cast` by testing every triangle: the reference of `cast`, and its fallback."""
-    split = lambda a: tuple(a[None, :, i] for i in range(3))  # noqa: E731  (1, T) each
-    t = _hit_distances(split(tris.v0), split(tris.e1), split(tris.e2), origin, direction, length)
+    return _cast_brute(_one(tris), 0, origin, direction, length)
+
+
+def _cast_brute(objects: Triangles, obj, origin, direction, length) -> Hit:
+    split = lambda a: tuple(a[obj, None, :, i] for i in range(3))  # noqa: E731  (1, T) each
+    v0, e1, e2 = split(objects.v0), split(objects.e1), split(objects.e2)
+    t = _hit_distances(v0, e1, e2, origin, direction, length)
     index = jax.lax.broadcasted_iota(jnp.int32, t.shape, 1)
-    return _first_hit(tris, *_nearest(t, index), length)
+    return _first_hit(objects, obj, *_nearest(t, index), length)
 
 
-def _cast_clusters(tris: Triangles, origin, direction, length, nearest: int = NEAREST_CLUSTERS):
-    """`cast` from the triangles of the `nearest` clusters each ray enters first, and
-    whether that is exact: the ray enters no other cluster's box, or hits before it."""
+def _cast_clusters(
+    objects: Triangles, obj, origin, direction, length, nearest: int = NEAREST_CLUSTERS
+):
+    """`cast` against `objects[obj]` from the triangles of the `nearest` clusters each ray
+    enters first, and whether that is exact: the ray enters no other cluster's box, or
+    hits before it. Only those boxes and triangles of the stack are read."""
+    lo, hi = objects.lo[obj], objects.hi[obj]  # (K, 3)
     # Slab test of every ray (R) against every box (K); a zero direction component gets
     # a huge finite inverse, so a ray in a box's plane counts as inside it (conservative).
     tiny = jnp.finfo(direction.dtype).tiny
     inv = 1.0 / jnp.where(jnp.abs(direction) > tiny, direction, tiny)
-    near = jnp.full(origin.shape[:1] + tris.lo.shape[:1], -jnp.inf, origin.dtype)
+    near = jnp.full(origin.shape[:1] + lo.shape[:1], -jnp.inf, origin.dtype)
     far = jnp.full_like(near, jnp.inf)
     for i in range(3):
-        t1 = (tris.lo[None, :, i] - origin[:, i, None]) * inv[:, i, None]
-        t2 = (tris.hi[None, :, i] - origin[:, i, None]) * inv[:, i, None]
+        t1 = (lo[None, :, i] - origin[:, i, None]) * inv[:, i, None]
+        t2 = (hi[None, :, i] - origin[:, i, None]) * inv[:, i, None]
         near, far = jnp.maximum(near, jnp.minimum(t1, t2)), jnp.minimum(far, jnp.maximum(t1, t2))
     near = jnp.maximum(near, 0.0)
-    filled = jnp.all(tris.lo <= tris.hi, axis=1)[None]
+    filled = jnp.all(lo <= hi, axis=1)[None]
     enters = filled & (near <= far) & (near <= length[:, None])
     entry = jnp.where(enters, near, jnp.inf)  # (R, K)
     # The `nearest` first boxes by repeated min: XLA:CPU runs top_k as a full sort,
@@ -226,15 +241,16 @@ def _cast_clusters(tris: Triangles, origin, direction, length, nearest: int = NE
         entry = jnp.where(iota == which[-1][:, None], jnp.inf, entry)
     # The rows of those clusters (R, nearest · CLUSTER). A listed box the ray does not
     # enter (it enters fewer than `nearest`) only adds real triangles to test.
-    g = tris.v0.shape[0] // tris.lo.shape[0]
+    g = objects.v0.shape[1] // objects.lo.shape[1]
     which = jnp.minimum(jnp.stack(which, axis=1), entry.shape[1] - 1)
     row = (which[:, :, None] * g + jnp.arange(g, dtype=jnp.int32)).reshape(origin.shape[0], -1)
-    pick = lambda a: tuple(a[row, i] for i in range(3))  # noqa: E731  (R, M) each
-    t = _hit_distances(pick(tris.v0), pick(tris.e1), pick(tris.e2), origin, direction, length)
+    pick = lambda a: tuple(a[obj, row, i] for i in range(3))  # noqa: E731  (R, M) each
+    v0, e1, e2 = pick(objects.v0), pick(objects.e1), pick(objects.e2)
+    t = _hit_distances(v0, e1, e2, origin, direction, length)
     dist, row = _nearest(t, row)
     beyond = jnp.min(entry, axis=1)  # the first entry into a box not tested
     exact = ~jnp.isfinite(beyond) | (dist < beyond)
-    return _first_hit(tris, dist, row, length), exact
+    return _first_hit(objects, obj, dist, row, length), exact
 
 
 FALLBACK_SHARE = 32
@@ -259,33 +275,45 @@ def cast(tris: Triangles, origin: jnp.ndarray, direction: jnp.ndarray, length: j
       tris: the mesh (T triangles) in the same frame as the rays.
       origin: (R, 3) m. direction: (R, 3) unit. length: (R,) m.
     """
+    return cast_in(_one(tris), 0, origin, direction, length)
+
+
+def cast_in(objects: Triangles, obj, origin, direction, length) -> Hit:
+    """`cast` against the mesh `obj` (an index) of the stack `objects` (`stack`).
+
+    Under `vmap` with `obj` batched and the stack not, each lane reads only what its
+    cast needs of its mesh; `cast(objects[obj], ...)` would copy the whole mesh per lane
+    first (on the 2-core CPU a lane pool of four objects ran 24% longer than of one).
+    """
     clustered = {platform: cast_clustered for platform in CLUSTERED_PLATFORMS}
     return jax.lax.platform_dependent(
-        tris, origin, direction, length, **clustered, default=cast_brute
+        objects, obj, origin, direction, length, **clustered, default=_cast_brute
     )
 
 
 @jax.custom_batching.custom_vmap
-def cast_clustered(tris: Triangles, origin, direction, length) -> Hit:
-    """`cast` through the clusters (see the module's docstring); equal to `cast_brute`."""
-    hit, exact = _cast_clusters(tris, origin, direction, length)
+def cast_clustered(objects: Triangles, obj, origin, direction, length) -> Hit:
+    """`cast_in` through the clusters (see the module's docstring); equal to the brute force."""
+    hit, exact = _cast_clusters(objects, obj, origin, direction, length)
     return jax.lax.cond(
-        jnp.all(exact), lambda: hit, lambda: cast_brute(tris, origin, direction, length)
+        jnp.all(exact), lambda: hit, lambda: _cast_brute(objects, obj, origin, direction, length)
     )
 
 
 @cast_clustered.def_vmap
-def _cast_batched(size, batched, tris, origin, direction, length):
+def _cast_batched(size, batched, objects, obj, origin, direction, length):
     """`cast_clustered` over a batch (of trials): the rays the clusters leave open,
     across the whole batch, and only those, get the brute-force cast."""
-    tris_axes = jax.tree.map(lambda b: 0 if b else None, batched[0])
+    mesh_axes = jax.tree.map(lambda b: 0 if b else None, batched[0])
+    obj = obj if batched[1] else jnp.broadcast_to(obj, (size,))
     ray = [
         a if b else jnp.broadcast_to(a, (size,) + a.shape)
-        for a, b in zip((origin, direction, length), batched[1:], strict=True)
+        for a, b in zip((origin, direction, length), batched[2:], strict=True)
     ]
-    hit, exact = jax.vmap(_cast_clusters, in_axes=(tris_axes, 0, 0, 0))(tris, *ray)
+    lanes = (mesh_axes, 0, 0, 0, 0)
+    hit, exact = jax.vmap(_cast_clusters, in_axes=lanes)(objects, obj, *ray)
     room = min(exact.size, max(8, exact.size // FALLBACK_SHARE))
-    one = lambda m, o, d, n: cast_brute(m, o[None], d[None], n[None])  # noqa: E731
+    one = lambda m, i, o, d, n: _cast_brute(m, i, o[None], d[None], n[None])  # noqa: E731
 
     def redo(carry):
         """The first `room` open rays (filled up with ray 0 of lane 0, which the brute
@@ -293,8 +321,9 @@ def _cast_batched(size, batched, tris, origin, direction, length):
         hit, open_rays = carry
         (idx,) = jnp.nonzero(open_rays.ravel(), size=room, fill_value=0)
         lane, r = idx // exact.shape[1], idx % exact.shape[1]
-        mesh = jax.tree.map(lambda a, ax: a if ax is None else a[lane], tris, tris_axes)
-        again = jax.vmap(one, in_axes=(tris_axes, 0, 0, 0))(mesh, *(a[lane, r] for a in ray))
+        mesh = jax.tree.map(lambda a, ax: a if ax is None else a[lane], objects, mesh_axes)
+        rays = (a[lane, r] for a in ray)
+        again = jax.vmap(one, in_axes=lanes)(mesh, obj[lane], *rays)
         hit = jax.tree.map(lambda h, x: h.at[lane, r].set(x[:, 0]), hit, again)
         return hit, open_rays.at[lane, r].set(False)
 
@@ -310,7 +339,12 @@ def cast_world(
     The rays move into the object's frame (two vectors each) rather than the mesh into
     the world (T triangles); normals come back in the world frame.
     """
-    local = cast(tris, (origin - pos) @ rot, direction @ rot, length)
+    return cast_world_in(_one(tris), 0, rot, pos, origin, direction, length)
+
+
+def cast_world_in(objects: Triangles, obj, rot, pos, origin, direction, length) -> Hit:
+    """`cast_world` against the mesh `obj` of the stack `objects` (see `cast_in`)."""
+    local = cast_in(objects, obj, (origin - pos) @ rot, direction @ rot, length)
     return local._replace(normal=local.normal @ rot.T)
 
 

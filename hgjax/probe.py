@@ -26,10 +26,11 @@ from hgjax.scene import APPROACH_STAGES, DOFS_PER_FINGER, open_points, open_pose
 
 
 class Pose(NamedTuple):
-    """Where the object is in the world."""
+    """Which object of the stack it is, and where it is in the world."""
 
     rot: jnp.ndarray  # (3, 3) object-to-world rotation
     pos: jnp.ndarray  # (3,) m
+    obj: jnp.ndarray  # () int32 index into the stack of objects (`geometry.stack`)
 
 
 class Touch(NamedTuple):
@@ -43,8 +44,8 @@ class Touch(NamedTuple):
     reach_failed: jnp.ndarray  # (k,) bool: a surface was found but IK or a link said no
 
 
-def _cast(tris, pose, origin, direction, length):
-    return geometry.cast_world(tris, pose.rot, pose.pos, origin, direction, length)
+def _cast(objects, pose, origin, direction, length):
+    return geometry.cast_world_in(objects, pose.obj, pose.rot, pose.pos, origin, direction, length)
 
 
 def _unit(v):
@@ -52,13 +53,13 @@ def _unit(v):
     return jnp.where(norm > 1e-12, v / jnp.where(norm > 1e-12, norm, 1.0), 0.0), norm[..., 0]
 
 
-def links_clear(tris: Triangles, pose: Pose, points, params: ControllerParams):
+def links_clear(objects: Triangles, pose: Pose, points, params: ControllerParams):
     """Per finger (k,): no link centre line (MCP→PIP→DIP→tip) passes through the object.
 
     `points` (k, 4, 3) are the fingers' `kinematics.link_points`. The last `link_margin`
     of the distal segment is left out: that end touches.
     """
-    hit = _cast(tris, pose, *_link_rays(points, params)).hit
+    hit = _cast(objects, pose, *_link_rays(points, params)).hit
     return _clear(hit, points)
 
 
@@ -75,15 +76,19 @@ def _clear(hit, points):
     return ~jnp.any(hit.reshape(points.shape[0], 3), axis=1)
 
 
-def _accept(tris, pose, q, reach: kinematics.Reach, want, params):
+def _accept(objects, pose, q, reach: kinematics.Reach, want, params):
     """Per-finger success of an IK `reach` for the fingers in `want`, and the new q:
     the tip on its target within `ik_tol` and the links clear; a failed finger keeps q."""
-    ok = want & (reach.err < params.ik_tol) & links_clear(tris, pose, reach.points, params)
+    ok = want & (reach.err < params.ik_tol) & links_clear(objects, pose, reach.points, params)
     return ok, jnp.where(jnp.repeat(ok, DOFS_PER_FINGER), reach.q, q)
 
 
-def probe(hand: Hand, tris: Triangles, pose: Pose, q, x, n, dx, move, params: ControllerParams):
-    """Probe with the fingers in `move` (k,) from contacts x, n (k, 3) by dx (k, 3)."""
+def probe(hand: Hand, objects: Triangles, pose: Pose, q, x, n, dx, move, params: ControllerParams):
+    """Probe with the fingers in `move` (k,) from contacts x, n (k, 3) by dx (k, 3).
+
+    objects: every object a batch may hold, stacked (`geometry.stack`); the trial's is
+    `pose.obj`, as in every function here that takes them.
+    """
     start = x + params.clearance * n
     t_dir, t_len = _unit(dx)
     reach = jnp.full(x.shape[:1], params.approach_max, x.dtype)
@@ -92,7 +97,7 @@ def probe(hand: Hand, tris: Triangles, pose: Pose, q, x, n, dx, move, params: Co
     # The translation, the approach and the wrap round an edge, cast together.
     k = x.shape[0]
     hits = _cast(
-        tris,
+        objects,
         pose,
         jnp.concatenate([start, start + dx, low]),
         jnp.concatenate([t_dir, -n, -t_dir]),
@@ -120,7 +125,7 @@ def probe(hand: Hand, tris: Triangles, pose: Pose, q, x, n, dx, move, params: Co
         first_b, blocked.dist, t_len + jnp.where(first_a, a.dist, missed)
     )
     reach = kinematics.ik(hand, q, jnp.where(touched[:, None], x_new, x))
-    ok, q_new = _accept(tris, pose, q, reach, touched, params)
+    ok, q_new = _accept(objects, pose, q, reach, touched, params)
     return Touch(
         ok=ok,
         x=jnp.where(ok[:, None], x_new, x),
@@ -131,7 +136,7 @@ def probe(hand: Hand, tris: Triangles, pose: Pose, q, x, n, dx, move, params: Co
     )
 
 
-def first_touch(hand: Hand, tris: Triangles, pose: Pose, params: ControllerParams):
+def first_touch(hand: Hand, objects: Triangles, pose: Pose, params: ControllerParams):
     """Close the open hand until each fingertip meets the object.
 
     Each fingertip moves in a straight line from its open position toward the other
@@ -142,7 +147,7 @@ def first_touch(hand: Hand, tris: Triangles, pose: Pose, params: ControllerParam
     Returns a `Touch` (`ok` false for a finger that met nothing, or whose touch is out
     of reach) and whether the open hand is clear of the object.
     """
-    dtype = tris.v0.dtype
+    dtype = objects.v0.dtype
     q0 = jnp.asarray(open_pose(), dtype)
     open_pts = jnp.asarray(open_points(), dtype)  # (k, 4, 3)
     start = open_pts[:, -1]
@@ -151,7 +156,7 @@ def first_touch(hand: Hand, tris: Triangles, pose: Pose, params: ControllerParam
     links = _link_rays(open_pts, params)
     k = start.shape[0]
     hits = _cast(
-        tris,
+        objects,
         pose,
         *(jnp.concatenate([v, w]) for v, w in zip((start, direction, length), links, strict=True)),
     )
@@ -170,6 +175,6 @@ def first_touch(hand: Hand, tris: Triangles, pose: Pose, params: ControllerParam
 
     _, stages = jax.lax.scan(stage, q0, (targets, weights))
     last = jax.tree.map(lambda a: a[-1], stages)
-    ok, q = _accept(tris, pose, stages.q[-2], last, hit.hit, params)
+    ok, q = _accept(objects, pose, stages.q[-2], last, hit.hit, params)
     touch = Touch(ok=ok, x=x, n=hit.normal, q=q, path=hit.dist, reach_failed=hit.hit & ~ok)
     return touch, jnp.all(open_clear)

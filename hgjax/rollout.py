@@ -116,15 +116,7 @@ def _trial_params(params: ControllerParams, inputs: TrialInputs) -> ControllerPa
 
 
 def _pose(inputs: TrialInputs) -> Pose:
-    return Pose(rot=quat_to_mat(inputs.quat), pos=inputs.pos)
-
-
-def _mesh(objects: Triangles, inputs: TrialInputs) -> Triangles:
-    """The trial's object out of `objects` (O, T, ...). With one object, no per-trial
-    lookup: on the 2-core CPU it cost a 64-trial batch 40% more time (1.1 → 1.5 s)."""
-    if objects.v0.shape[0] == 1:
-        return jax.tree.map(lambda a: a[0], objects)
-    return jax.tree.map(lambda a: a[inputs.obj], objects)
+    return Pose(rot=quat_to_mat(inputs.quat), pos=inputs.pos, obj=inputs.obj)
 
 
 def _elapsed(path, move, params):
@@ -151,7 +143,7 @@ def init(hand: Hand, objects: Triangles, inputs: TrialInputs, params: Controller
     """
     params = _trial_params(params, inputs)
     pose = _pose(inputs)
-    touch, clear = first_touch(hand, _mesh(objects, inputs), pose, params)
+    touch, clear = first_touch(hand, objects, pose, params)
     key, sub = jax.random.split(noise_key(inputs.seed))
     n = _sense(sub, touch.n, params)
     k = touch.x.shape[0]
@@ -181,7 +173,7 @@ def step(
     params = _trial_params(params, inputs)
     dx = machine.command(s.fingers, controller.displacements(s.x, s.n, s.fingers.concave, params))
     move = machine.active(s.fingers)
-    touch = probe(hand, _mesh(objects, inputs), _pose(inputs), s.q, s.x, s.n, dx, move, params)
+    touch = probe(hand, objects, _pose(inputs), s.q, s.x, s.n, dx, move, params)
     key, sub = jax.random.split(s.key)
     n = jnp.where(touch.ok[:, None], _sense(sub, touch.n, params), s.n)
     sigma = controller.curvature_signal(s.x, s.n, touch.x, n)

@@ -499,12 +499,15 @@ def test_open_rays_go_to_the_brute_force(monkeypatch, open_rays):
     length = np.where(across, 0.2, length)
     args = [jnp.asarray(a, jnp.float32) for a in (origin, direction, length)]
     mesh = jax.tree.map(lambda a: a[which], meshes)
-    _, exact = jax.vmap(geometry._cast_clusters)(mesh, *args)
+    stacked = (None, 0, 0, 0, 0)  # the stack whole, each lane its object's index
+    _, exact = jax.vmap(geometry._cast_clusters, in_axes=stacked)(meshes, which, *args)
     n_open = int(np.sum(~np.asarray(exact)))
     room = max(8, lanes * per // geometry.FALLBACK_SHARE)
     assert (0 < n_open <= room) if open_rays == "a few" else (n_open > room), n_open
-    got = jax.jit(jax.vmap(geometry.cast))(mesh, *args)
     want = jax.jit(jax.vmap(geometry.cast_brute))(mesh, *args)
+    got = jax.jit(jax.vmap(geometry.cast_in, in_axes=stacked))(meshes, which, *args)
+    _assert_same_hits(got, want, f"{open_rays}, indexed")
+    got = jax.jit(jax.vmap(geometry.cast))(mesh, *args)  # each lane its own mesh
     _assert_same_hits(got, want, open_rays)
 
 
@@ -516,8 +519,8 @@ def test_cast_takes_the_clusters_on_the_platforms_listed(monkeypatch):
     claims every ray misses, exactly, makes it miss; `cast_brute` still hits."""
     assert jax.default_backend() in geometry.CLUSTERED_PLATFORMS
 
-    def miss(tris, origin, direction, length, nearest=geometry.NEAREST_CLUSTERS):
-        hit, _ = _CAST_CLUSTERS(tris, origin, direction, length, nearest)
+    def miss(objects, obj, origin, direction, length, nearest=geometry.NEAREST_CLUSTERS):
+        hit, _ = _CAST_CLUSTERS(objects, obj, origin, direction, length, nearest)
         gone = hit._replace(hit=jnp.zeros_like(hit.hit), dist=length, face=-jnp.ones_like(hit.face))
         return gone, jnp.ones_like(hit.hit)
 

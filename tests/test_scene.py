@@ -343,18 +343,18 @@ def first_touches(hand):
     """
     scenes = [scene.build_scene(name, scale) for name, scale in SCENES]
     pad = max(len(sc.mesh.faces) for sc in scenes)
-    tris = jax.tree.map(lambda *a: jnp.stack(a), *(sc.triangles(pad_to=pad) for sc in scenes))
+    objects = geometry.stack([sc.triangles(pad_to=pad) for sc in scenes])
     angles = (ORIENTATIONS_DEG[:, None] + np.array(PERTURBATIONS_DEG)[None]).ravel()
     params = ControllerParams()
 
-    def one(tris, angle):
+    def one(obj, angle):
         half = jnp.deg2rad(angle) / 2
         quat = jnp.stack([jnp.cos(half), 0.0, jnp.sin(half), 0.0])  # about world y
-        pose = probe.Pose(rot=geometry.quat_to_mat(quat), pos=jnp.zeros(3, jnp.float32))
-        return probe.first_touch(hand, tris, pose, params)
+        rot, pos = geometry.quat_to_mat(quat), jnp.zeros(3, jnp.float32)
+        return probe.first_touch(hand, objects, probe.Pose(rot=rot, pos=pos, obj=obj), params)
 
     run = jax.jit(jax.vmap(jax.vmap(one, in_axes=(None, 0)), in_axes=(0, None)))
-    touch, clear = run(tris, jnp.asarray(angles, jnp.float32))
+    touch, clear = run(jnp.arange(len(scenes)), jnp.asarray(angles, jnp.float32))
     return angles, jax.tree.map(np.asarray, touch), np.asarray(clear)
 
 

@@ -324,7 +324,7 @@ def pool(
     params: ControllerParams,
     lanes: int,
     segment: int = SEGMENT,
-    count=None,
+    count: jnp.ndarray | int | None = None,
 ) -> Result:
     """`batch` of N trials stepped on `lanes` lanes: a lane whose trial ends takes the next.
 

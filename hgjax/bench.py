@@ -2,8 +2,9 @@
 
 Paths: (1) the serial reference — NumPy controller + MuJoCo C, one trial after another;
 (2) that reference over every CPU core (multiprocessing); (3) hgjax on the CPU, the
-trials as one batch and on a lane pool; (4) hgjax on the GPU when there is one, as one
-batch and on a lane pool. The trials are the study's concave-cube experiment (or a
+trials as one batch and on a lane pool; (4) hgjax on the GPU when there is one, on a lane
+pool with each cast (`geometry`: brute force and through the clusters, side by side)
+and as one batch. The trials are the study's concave-cube experiment (or a
 fixed, evenly spread subset of it); the CPU references run a fixed subset of those
 trials, since their cost per trial does not depend on how many run. Every path reports
 trials/s and probes/s with compile time apart, peak memory, its ratio to the serial
@@ -120,16 +121,38 @@ def run_serial(rows: pd.DataFrame, workers: int):
     return table, wall, rss
 
 
-def run_hgjax(rows, device, batch: int | None = None, lanes=None, mesh=None):
+CAST_PLATFORMS = {"cpu": "cpu", "gpu": "cuda"}
+"""`lax.platform_dependent`'s name (`geometry.CLUSTERED_PLATFORMS`) for a device's
+platform. hgjax's GPU path has been measured on NVIDIA cards only."""
+
+
+def clustered(device) -> bool:
+    """Whether casts on `device` take the clusters by default (else the brute force)."""
+    return CAST_PLATFORMS.get(device.platform) in geometry.CLUSTERED_PLATFORMS
+
+
+def cluster_platforms(device, clusters: bool | None) -> tuple[str, ...]:
+    """`geometry.CLUSTERED_PLATFORMS` with `device`'s platform added (True), taken out
+    (False) or left as it is (None)."""
+    on = set(geometry.CLUSTERED_PLATFORMS)
+    if clusters is not None:
+        name = CAST_PLATFORMS.get(device.platform, device.platform)
+        on = on | {name} if clusters else on - {name}
+    return tuple(sorted(on))
+
+
+def run_hgjax(rows, device, batch: int | None = None, lanes=None, mesh=None, clusters=None):
     """Outcomes, wall time after compile, compile time and peak device memory (MiB).
 
     lanes: the lane pool's width (`runner.Program`); None steps each batch whole.
     mesh: (vertices, faces) in place of the concave cube's own.
+    clusters: True or False casts through the clusters or by brute force on `device`;
+      None, its default (`clustered`).
     """
     params = base_params(load_sweep(PAPER))
     scene = build_scene("concave_cube")
     vertices, faces = mesh or (scene.mesh.vertices, scene.mesh.faces)
-    with jax.default_device(device):
+    with jax.default_device(device), geometry.clustered_on(cluster_platforms(device, clusters)):
         hand = kinematics.make_hand()
         objects = stack([geometry.triangles_from_mesh(vertices, faces, padded(len(faces)))])
         size = batch or len(rows)
@@ -153,6 +176,9 @@ def run_hgjax(rows, device, batch: int | None = None, lanes=None, mesh=None):
     return table, wall, program.compile_s, peak
 
 
+CAST_NAMES = {True: "clustered cast", False: "brute-force cast"}
+
+
 def _pool_lanes(device, n: int) -> int:
     """The pool width the runner gives `n` trials on `device` (`runner.POOL_LANES`), also
     where the runner would step so few as one batch: the bench shows the pool anyway."""
@@ -168,11 +194,12 @@ def main(args) -> int:
     cores = os.cpu_count() or 1
     results = []
 
-    def add(name, table, wall, compile_s, mem, n):
+    def add(name, table, wall, compile_s, mem, n, cast=None):
         probes = int(table["n_probes"].sum())
         results.append(
             {
                 "path": name,
+                "cast": cast,
                 "trials": n,
                 "wall_s": wall,
                 "compile_s": compile_s,
@@ -191,18 +218,22 @@ def main(args) -> int:
     t, w, m = run_serial(ref_rows, cores)
     add(f"same, multiprocessing ({cores} cores)", t, w, None, m, len(ref_rows))
     cpu = jax.devices("cpu")[0]
+    cast = CAST_NAMES[clustered(cpu)]
     t, w, c, m = run_hgjax(ref_rows, cpu)
-    add("hgjax, CPU, one batch", t, w, c, m, len(ref_rows))
+    add("hgjax, CPU, one batch", t, w, c, m, len(ref_rows), cast)
     lanes = _pool_lanes(cpu, len(ref_rows))
     t, w, c, m = run_hgjax(ref_rows, cpu, lanes=lanes)
-    add(f"hgjax, CPU, {lanes}-lane pool", t, w, c, m, len(ref_rows))
+    add(f"hgjax, CPU, {lanes}-lane pool", t, w, c, m, len(ref_rows), cast)
     gpus = [d for d in jax.devices() if d.platform == "gpu"]
     if gpus:
-        lanes = _pool_lanes(gpus[0], len(rows))
-        t, w, c, m = run_hgjax(rows, gpus[0], lanes=lanes)
-        add(f"hgjax, GPU, {lanes}-lane pool", t, w, c, m, len(rows))
-        t, w, c, m = run_hgjax(rows, gpus[0])
-        add(f"hgjax, GPU ({gpus[0].device_kind})", t, w, c, m, len(rows))
+        gpu, lanes = gpus[0], _pool_lanes(gpus[0], len(rows))
+        # The pool with each cast, side by side: the default first.
+        for clusters in (clustered(gpu), not clustered(gpu)):
+            t, w, c, m = run_hgjax(rows, gpu, lanes=lanes, clusters=clusters)
+            cast = CAST_NAMES[clusters]
+            add(f"hgjax, GPU, {lanes}-lane pool, {cast}", t, w, c, m, len(rows), cast)
+        t, w, c, m = run_hgjax(rows, gpu)
+        add(f"hgjax, GPU ({gpu.device_kind})", t, w, c, m, len(rows), CAST_NAMES[clustered(gpu)])
 
     serial_rate = results[0]["trials_per_s"]
     ref = results[0]["table"]
@@ -224,10 +255,10 @@ def main(args) -> int:
             f"{r['ratio_to_serial']:>9.1f} {r['ratio_to_all_cores']:>8.1f} {agree:>7.1%}"
         )
     if gpus:
-        g = max(results[-2:], key=lambda r: r["trials_per_s"])  # the faster GPU row
+        g = max(results[-3:], key=lambda r: r["trials_per_s"])  # the fastest GPU row
         pad = padded(len(build_scene("concave_cube").mesh.faces))
         rays = g["probes_per_s"] * RAYS_PER_PROBE
-        if "cuda" in geometry.CLUSTERED_PLATFORMS:  # lax.platform_dependent's name for it
+        if g["cast"] == CAST_NAMES[True]:
             boxes = pad // geometry.CLUSTER
             per_ray = geometry.NEAREST_CLUSTERS * geometry.CLUSTER
             how = f"{boxes} cluster boxes and {per_ray} of the {pad} triangles"

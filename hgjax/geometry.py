@@ -18,6 +18,8 @@ tie-break included.
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from typing import NamedTuple
 
 import jax
@@ -262,6 +264,20 @@ CLUSTERED_PLATFORMS = ("cpu",)
 """Platforms whose casts go through the clusters; elsewhere every ray tests every
 triangle. The clusters were measured on the CPU only (PERFORMANCE.md, v5); GPUs keep
 the brute force, which was measured there, until the clusters have run on one."""
+
+
+@contextlib.contextmanager
+def clustered_on(platforms: tuple[str, ...]) -> Iterator[None]:
+    """Casts traced inside take the clusters on `platforms` instead of `CLUSTERED_PLATFORMS`
+    (`lax.platform_dependent`'s names: "cpu", "cuda", "rocm"); for setting the two side
+    by side (`hgjax bench`). A program traced before, or cached by a `jit`, keeps its cast.
+    """
+    global CLUSTERED_PLATFORMS
+    saved, CLUSTERED_PLATFORMS = CLUSTERED_PLATFORMS, tuple(platforms)
+    try:
+        yield
+    finally:
+        CLUSTERED_PLATFORMS = saved
 
 
 def cast(tris: Triangles, origin: jnp.ndarray, direction: jnp.ndarray, length: jnp.ndarray) -> Hit:

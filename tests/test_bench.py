@@ -58,3 +58,47 @@ def test_scaling_runs_each_batch_as_the_runner_would_and_finer_meshes(monkeypatc
     assert [r["trials_per_s"] for r in got[:2]] == [16.0, 512.0]
     assert [r["agreement"] for r in got[2:]] == [1.0, 0.75, 0.75]
     assert "67968" in capsys.readouterr().out
+
+
+class _FakeGPU:
+    platform = "gpu"
+    device_kind = "Fake GPU"
+
+
+def test_the_gpu_rows_run_the_pool_with_each_cast_side_by_side(monkeypatch, capsys):
+    """With hgjax's runs faked and a fake GPU listed: the pool runs with the default cast
+    and with the other one, then one batch with the default; the rays-per-second line
+    describes the fastest row's cast."""
+    calls = []
+
+    def fake_run(rows, device, batch=None, lanes=None, mesh=None, clusters=None):
+        calls.append((device.platform, lanes, clusters))
+        table = pd.DataFrame({"outcome": 0, "n_probes": 10}, index=rows["trial_id"])
+        fast = device.platform == "gpu" and clusters is (not bench.clustered(device))
+        return table, 0.1 if fast else 1.0, 2.0, 100.0
+
+    gpu, cpu = _FakeGPU(), jax.devices("cpu")[0]
+    monkeypatch.setattr(bench, "run_hgjax", fake_run)
+    listed = {"cpu": [cpu], None: [cpu, gpu]}
+    monkeypatch.setattr(bench.jax, "devices", lambda kind=None: listed[kind])
+    args = argparse.Namespace(quick=False, trials=4, scaling=False, json=None)
+    assert bench.main(args) == 0
+    default = bench.clustered(gpu)
+    lanes = bench._pool_lanes(gpu, 4)
+    assert calls[2:] == [("gpu", lanes, default), ("gpu", lanes, not default), ("gpu", None, None)]
+    out = capsys.readouterr().out
+    other = bench.CAST_NAMES[not default]
+    assert f"hgjax, GPU, {lanes}-lane pool, {bench.CAST_NAMES[default]}" in out
+    assert f"GPU (hgjax, GPU, {lanes}-lane pool, {other})" in out
+    analysis = out.split("rays/s")[1]
+    assert ("cluster boxes" in analysis) == (not default)  # the fast row is the other cast
+
+
+def test_each_cast_is_asked_for_by_the_device_platform():
+    cpu, gpu = jax.devices("cpu")[0], _FakeGPU()
+    assert bench.clustered(cpu)  # the CPU default
+    assert bench.cluster_platforms(cpu, None) == tuple(sorted(bench.geometry.CLUSTERED_PLATFORMS))
+    assert "cpu" not in bench.cluster_platforms(cpu, False)
+    assert "cuda" in bench.cluster_platforms(gpu, True)
+    assert "cuda" not in bench.cluster_platforms(gpu, False)
+    assert "cpu" in bench.cluster_platforms(gpu, False)  # only the device's own is changed

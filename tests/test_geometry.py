@@ -533,6 +533,30 @@ def test_cast_takes_the_clusters_on_the_platforms_listed(monkeypatch):
     assert not bool(batched(tris, *(a[None] for a in rays)).hit[0, 0])
 
 
+def test_clustered_on_sets_the_cast_of_what_is_traced_inside(monkeypatch):
+    """With the clusters' stand-in that misses every ray: inside `clustered_on(())` a cast
+    traced on the CPU is the brute force (it hits), inside `clustered_on(("cpu",))` the
+    clusters (it misses); afterwards `CLUSTERED_PLATFORMS` is as it was, error or not."""
+
+    def miss(objects, obj, origin, direction, length, nearest=geometry.NEAREST_CLUSTERS):
+        hit, _ = _CAST_CLUSTERS(objects, obj, origin, direction, length, nearest)
+        gone = hit._replace(hit=jnp.zeros_like(hit.hit), dist=length, face=-jnp.ones_like(hit.face))
+        return gone, jnp.ones_like(hit.hit)
+
+    monkeypatch.setattr(geometry, "_cast_clusters", miss)
+    tris = scene.build_scene("cube").triangles(pad_to=512)
+    rays = (jnp.array([[0.1, 0.001, 0.002]]), jnp.array([[-1.0, 0.0, 0.0]]), jnp.array([0.2]))
+    before = geometry.CLUSTERED_PLATFORMS
+    with geometry.clustered_on(()):
+        assert geometry.CLUSTERED_PLATFORMS == ()
+        assert bool(jax.jit(lambda *a: geometry.cast(*a))(tris, *rays).hit[0])
+    with geometry.clustered_on(("cpu",)):
+        assert not bool(jax.jit(lambda *a: geometry.cast(*a))(tris, *rays).hit[0])
+    with pytest.raises(RuntimeError), geometry.clustered_on(("rocm",)):
+        raise RuntimeError("inside")
+    assert geometry.CLUSTERED_PLATFORMS == before
+
+
 def test_a_subdivided_mesh_gives_the_same_hits(dtype):
     """The concave cube with every triangle split in four (bench --scaling's finer meshes)
     is the same surface: rays hit it at the same distances with the same normals."""

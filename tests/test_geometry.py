@@ -514,17 +514,19 @@ def test_open_rays_go_to_the_brute_force(monkeypatch, open_rays):
 _CAST_CLUSTERS = geometry._cast_clusters
 
 
+def _clusters_that_miss(objects, obj, origin, direction, length, nearest=geometry.NEAREST_CLUSTERS):
+    """A stand-in for `geometry._cast_clusters` that claims every ray misses, exactly."""
+    hit, _ = _CAST_CLUSTERS(objects, obj, origin, direction, length, nearest)
+    gone = hit._replace(hit=jnp.zeros_like(hit.hit), dist=length, face=-jnp.ones_like(hit.face))
+    return gone, jnp.ones_like(hit.hit)
+
+
 def test_cast_takes_the_clusters_on_the_platforms_listed(monkeypatch):
     """On the CPU (listed), `cast` answers through `_cast_clusters`: a stand-in that
     claims every ray misses, exactly, makes it miss; `cast_brute` still hits."""
     assert jax.default_backend() in geometry.CLUSTERED_PLATFORMS
 
-    def miss(objects, obj, origin, direction, length, nearest=geometry.NEAREST_CLUSTERS):
-        hit, _ = _CAST_CLUSTERS(objects, obj, origin, direction, length, nearest)
-        gone = hit._replace(hit=jnp.zeros_like(hit.hit), dist=length, face=-jnp.ones_like(hit.face))
-        return gone, jnp.ones_like(hit.hit)
-
-    monkeypatch.setattr(geometry, "_cast_clusters", miss)
+    monkeypatch.setattr(geometry, "_cast_clusters", _clusters_that_miss)
     tris = scene.build_scene("cube").triangles(pad_to=512)
     rays = (jnp.array([[0.1, 0.001, 0.002]]), jnp.array([[-1.0, 0.0, 0.0]]), jnp.array([0.2]))
     assert bool(geometry.cast_brute(tris, *rays).hit[0])
@@ -538,12 +540,7 @@ def test_clustered_on_sets_the_cast_of_what_is_traced_inside(monkeypatch):
     traced on the CPU is the brute force (it hits), inside `clustered_on(("cpu",))` the
     clusters (it misses); afterwards `CLUSTERED_PLATFORMS` is as it was, error or not."""
 
-    def miss(objects, obj, origin, direction, length, nearest=geometry.NEAREST_CLUSTERS):
-        hit, _ = _CAST_CLUSTERS(objects, obj, origin, direction, length, nearest)
-        gone = hit._replace(hit=jnp.zeros_like(hit.hit), dist=length, face=-jnp.ones_like(hit.face))
-        return gone, jnp.ones_like(hit.hit)
-
-    monkeypatch.setattr(geometry, "_cast_clusters", miss)
+    monkeypatch.setattr(geometry, "_cast_clusters", _clusters_that_miss)
     tris = scene.build_scene("cube").triangles(pad_to=512)
     rays = (jnp.array([[0.1, 0.001, 0.002]]), jnp.array([[-1.0, 0.0, 0.0]]), jnp.array([0.2]))
     before = geometry.CLUSTERED_PLATFORMS

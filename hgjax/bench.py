@@ -126,9 +126,13 @@ CAST_PLATFORMS = {"cpu": "cpu", "gpu": "cuda"}
 platform. hgjax's GPU path has been measured on NVIDIA cards only."""
 
 
+def _cast_platform(device) -> str:
+    return CAST_PLATFORMS.get(device.platform, device.platform)
+
+
 def clustered(device) -> bool:
     """Whether casts on `device` take the clusters by default (else the brute force)."""
-    return CAST_PLATFORMS.get(device.platform) in geometry.CLUSTERED_PLATFORMS
+    return _cast_platform(device) in geometry.CLUSTERED_PLATFORMS
 
 
 def cluster_platforms(device, clusters: bool | None) -> tuple[str, ...]:
@@ -136,7 +140,7 @@ def cluster_platforms(device, clusters: bool | None) -> tuple[str, ...]:
     (False) or left as it is (None)."""
     on = set(geometry.CLUSTERED_PLATFORMS)
     if clusters is not None:
-        name = CAST_PLATFORMS.get(device.platform, device.platform)
+        name = _cast_platform(device)
         on = on | {name} if clusters else on - {name}
     return tuple(sorted(on))
 
@@ -227,13 +231,14 @@ def main(args) -> int:
     gpus = [d for d in jax.devices() if d.platform == "gpu"]
     if gpus:
         gpu, lanes = gpus[0], _pool_lanes(gpus[0], len(rows))
+        default = clustered(gpu)
         # The pool with each cast, side by side: the default first.
-        for clusters in (clustered(gpu), not clustered(gpu)):
+        for clusters in (default, not default):
             t, w, c, m = run_hgjax(rows, gpu, lanes=lanes, clusters=clusters)
             cast = CAST_NAMES[clusters]
             add(f"hgjax, GPU, {lanes}-lane pool, {cast}", t, w, c, m, len(rows), cast)
         t, w, c, m = run_hgjax(rows, gpu)
-        add(f"hgjax, GPU ({gpu.device_kind})", t, w, c, m, len(rows), CAST_NAMES[clustered(gpu)])
+        add(f"hgjax, GPU ({gpu.device_kind})", t, w, c, m, len(rows), CAST_NAMES[default])
 
     serial_rate = results[0]["trials_per_s"]
     ref = results[0]["table"]

@@ -544,6 +544,7 @@ def test_clustered_on_sets_the_cast_of_what_is_traced_inside(monkeypatch):
     tris = scene.build_scene("cube").triangles(pad_to=512)
     rays = (jnp.array([[0.1, 0.001, 0.002]]), jnp.array([[-1.0, 0.0, 0.0]]), jnp.array([0.2]))
     before = geometry.CLUSTERED_PLATFORMS
+    # A fresh lambda each time: `jax.jit(geometry.cast)` would reuse its first trace.
     with geometry.clustered_on(()):
         assert geometry.CLUSTERED_PLATFORMS == ()
         assert bool(jax.jit(lambda *a: geometry.cast(*a))(tris, *rays).hit[0])

@@ -8,9 +8,11 @@ is refused with a one-line `UserError`.
 import contextlib
 import difflib
 import hashlib
+import inspect
 import json
 import math
 import os
+import re
 import tempfile
 import warnings
 import zipfile
@@ -21,55 +23,100 @@ import trimesh
 
 from hgjax.errors import UserError
 
-OBJECT_NAMES = ("sphere", "cube", "concave_cube", "capped_cylinder")
 # Bump when any builder's geometry changes, so stale cache entries are never read.
-BUILDER_VERSION = 3
+BUILDER_VERSION = 4
 MESH_SUFFIXES = (".stl", ".obj", ".ply")
 # The object must fit between the fingers and still be big enough to touch (metres).
 MIN_EXTENT = 0.005
 MAX_EXTENT = 0.2
 # A volume below this fraction of the bounding cube (extent^3) counts as flat.
 _DEGENERATE_FRACTION = 1e-6
+_MM = 1e-3
+FACET_MM = 3.0
+"""Longest edge of the spherical cavities' triangles (mm, before scaling)."""
 
 
 # --------------------------------------------------------------------------- builders
+# Every builder takes its dimensions in millimetres as keyword arguments, so a variant of
+# a built-in is data: `concave_cube(rim_mm=25)` in a sweep or on the command line.
 
 
-def _sphere() -> trimesh.Trimesh:
-    """Icosphere of radius 0.030 m (1280 triangles)."""
-    return trimesh.creation.icosphere(subdivisions=3, radius=0.030)
+def _sphere(radius_mm: float = 30.0) -> trimesh.Trimesh:
+    """Icosphere (1280 triangles) of radius 30 mm: a convex object the hand spans easily."""
+    return trimesh.creation.icosphere(subdivisions=3, radius=radius_mm * _MM)
 
 
-def _cube() -> trimesh.Trimesh:
-    """Box of side 0.050 m (12 triangles)."""
-    return trimesh.creation.box(extents=(0.050, 0.050, 0.050))
+def _cube(side_mm: float = 50.0) -> trimesh.Trimesh:
+    """Box of side 50 mm (12 triangles): flat faces, parallel opposite pairs."""
+    return trimesh.creation.box(extents=(side_mm * _MM,) * 3)
 
 
-def _concave_cube() -> trimesh.Trimesh:
-    """Box of side 0.056 m with a radius-0.019 m hemispherical dimple in each face.
+def _concave_cube(
+    side_mm: float = 56.0, rim_mm: float = 27.4, depth_mm: float = 12.0
+) -> trimesh.Trimesh:
+    """A cube with a wide spherical cavity cut into the centre of each face.
 
-    The dimple spheres are centred on the face centres; neighbouring spheres sit
-    0.028*sqrt(2) = 0.0396 m apart (> 2 * 0.019), so dimples never touch and each face
-    keeps a flat rim only near its edges and corners.
+    The study's object is "a cube with a hemispherical cavity in each face, so large that
+    most of the surface is concave and only the regions around the corners stay flat".
+    Dimensions and why:
+
+    * side 56 mm: a large object for the hand, as in the study, that both fingertips
+      reach at every orientation;
+    * rim radius 27.4 mm, just under the half side (28 mm): each cavity's rim comes to
+      0.6 mm of the face's edge midpoints, so a face keeps flat only its four corner
+      patches (a quarter of its area) and no flat band along its edges, where opposite
+      faces would be parallel and the convex law would find an easy equilibrium;
+    * depth 12 mm (about a fifth of the side), as spherical caps (sphere radius
+      (rim² + depth²) / (2 depth) = 37.3 mm): true hemispheres that wide would meet
+      inside the cube; caps of this depth leave 0.8 mm of material between
+      neighbouring cavities, so the solid stays whole.
+
+    The cavities are icospheres subdivided until their edges are at most `FACET_MM`
+    (5120 triangles at the default size, about 4° between neighbouring facet normals),
+    fine enough that the done test (|f_n| < 0.1, about 6°) can be met at the bottoms of
+    two opposite cavities. `concave_cube(rim_mm=19, depth_mm=19)` is the
+    dimpled cube with 9 mm flat bands along every edge that hgjax used before.
     """
-    half, radius = 0.028, 0.019
-    box = trimesh.creation.box(extents=(2 * half, 2 * half, 2 * half))
-    centres = [s * half * axis for axis in np.eye(3) for s in (1.0, -1.0)]
-    dimples = [
-        trimesh.creation.icosphere(subdivisions=3, radius=radius).apply_translation(c)
+    half, rim, depth = side_mm * _MM / 2, rim_mm * _MM, depth_mm * _MM
+    _require(0 < rim < half, "concave_cube: rim_mm must be between 0 and half of side_mm")
+    _require(0 < depth <= rim, "concave_cube: depth_mm must be between 0 and rim_mm")
+    radius = (rim**2 + depth**2) / (2 * depth)
+    box = trimesh.creation.box(extents=(2 * half,) * 3)
+    centres = [s * (half + radius - depth) * axis for axis in np.eye(3) for s in (1.0, -1.0)]
+    # An icosahedron's edge is 1.05 radii; each subdivision halves it.
+    levels = max(0, math.ceil(math.log2(1.05 * radius / (FACET_MM * _MM))))
+    cavities = [
+        trimesh.creation.icosphere(subdivisions=levels, radius=radius).apply_translation(c)
         for c in centres
     ]
-    return trimesh.boolean.difference([box, *dimples], engine="manifold")
+    return trimesh.boolean.difference([box, *cavities], engine="manifold")
 
 
-def _capped_cylinder() -> trimesh.Trimesh:
-    """Cylinder along x (radius 0.022 m, length 0.060 m) whose +x cap is a shallow dish.
+def _capped_cylinder(
+    radius_mm: float = 22.0, length_mm: float = 60.0, depth_mm: float = 6.0, rim_mm: float = 22.5
+) -> trimesh.Trimesh:
+    """A cylinder along x whose +x end is a shallow spherical dish spanning the whole end.
 
-    The dish is a spherical cap of depth 0.006 m and rim radius 0.017 m, so the +x end
-    keeps a flat annulus from r = 0.017 to 0.022 m and a sharp edge at the dish rim; the
-    -x end is flat.
+    The study's object is "convex except one small concave region at one end, bounded by
+    a sharp edge". Dimensions and why:
+
+    * radius 22 mm, length 60 mm: the fingertips reach it at every orientation about y,
+      and turning it moves the dish toward the +x fingertip (0–15°: the tip lands well
+      inside the dish), onto the edge between dish and side (45°) and away (60–90°: both
+      tips on the convex side);
+    * depth 6 mm: a shallow dish (sphere radius 45 mm);
+    * rim 22.5 mm, measured in the plane of the end: just wider than the cylinder, so
+      the dish meets the side itself, 0.27 mm below the end plane, in a sharp edge —
+      no flat annulus between dish and side (where a convex law would rest), and no
+      faces coincident with the cylinder's edge for the boolean to split.
+
+    The -x end is flat. `capped_cylinder(rim_mm=17)` is the earlier object with a flat
+    annulus 5 mm wide between the dish and the side.
     """
-    radius, length, depth, rim = 0.022, 0.060, 0.006, 0.017
+    radius, length, depth, rim = radius_mm * _MM, length_mm * _MM, depth_mm * _MM, rim_mm * _MM
+    _require(0 < depth <= rim, "capped_cylinder: depth_mm must be between 0 and rim_mm")
+    _require(depth < length, "capped_cylinder: depth_mm must be less than length_mm")
+    _require(rim < 2 * radius, "capped_cylinder: rim_mm must be less than twice radius_mm")
     cylinder = trimesh.creation.cylinder(radius=radius, height=length, sections=64)
     to_x = trimesh.transformations.rotation_matrix(np.pi / 2, (0.0, 1.0, 0.0))
     cylinder.apply_transform(to_x)
@@ -88,13 +135,76 @@ _BUILDERS = {
     "concave_cube": _concave_cube,
     "capped_cylinder": _capped_cylinder,
 }
+OBJECT_NAMES = tuple(_BUILDERS)
+"""The built-in objects; the one registry that the sweep, the scene and the CLI read."""
+
+
+def _require(ok: bool, message: str) -> None:
+    if not ok:
+        raise UserError(message)
 
 
 # --------------------------------------------------------------------------- resolving specs
 
+_VARIANT = re.compile(r"([a-z_]+)\((.*)\)")
+
+
+def builder_parameters(name: str) -> dict[str, float]:
+    """The dimensions a built-in takes, with their defaults (mm)."""
+    sig = inspect.signature(_BUILDERS[name])
+    return {k: float(p.default) for k, p in sig.parameters.items()}
+
+
+def parse_builtin(spec: str) -> tuple[str, dict[str, float]] | None:
+    """A built-in spec as (name, dimensions), e.g. "concave_cube(rim_mm=25)" ->
+    ("concave_cube", {"rim_mm": 25.0}); None when `spec` is no built-in nor a variant.
+
+    Raises:
+        UserError: a variant of a built-in with an unknown or non-numeric dimension.
+    """
+    if spec in _BUILDERS:
+        return spec, {}
+    match = _VARIANT.fullmatch(spec.replace(" ", ""))
+    if not match or match[1] not in _BUILDERS:
+        return None
+    name, known = match[1], builder_parameters(match[1])
+    dims = {}
+    for part in filter(None, match[2].split(",")):
+        key, eq, value = part.partition("=")
+        if key not in known:
+            close = difflib.get_close_matches(key, known, n=1)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise UserError(
+                f"object {spec!r}: unknown dimension {key!r}: {hint}{name} takes "
+                + ", ".join(f"{k} (default {v:g})" for k, v in known.items())
+            )
+        try:
+            number = float(value) if eq else math.nan
+        except ValueError:
+            number = math.nan
+        if not (math.isfinite(number) and number > 0):
+            raise UserError(f"object {spec!r}: {key} must be a positive number of mm")
+        dims[key] = number
+    return name, dims
+
+
+def canonical_spec(spec: str) -> str:
+    """A built-in spec in one spelling: the name alone for the defaults, else
+    "name(k=v,...)" with the dimensions in the builder's order and only those that
+    differ from the defaults. A path is returned unchanged."""
+    parsed = parse_builtin(spec)
+    if parsed is None:
+        return spec
+    name, dims = parsed
+    known = builder_parameters(name)
+    changed = [f"{k}={dims[k]:g}" for k in known if k in dims and dims[k] != known[k]]
+    return f"{name}({','.join(changed)})" if changed else name
+
 
 def _is_path(spec: str) -> bool:
-    """Whether `spec` names a file rather than a built-in object."""
+    """Whether `spec` names a file rather than a built-in object or a variant of one."""
+    if _VARIANT.fullmatch(spec.replace(" ", "")) and not Path(spec).suffix:
+        return False
     if spec in OBJECT_NAMES:
         return False
     return bool(Path(spec).suffix) or "/" in spec or os.sep in spec or Path(spec).exists()
@@ -102,16 +212,18 @@ def _is_path(spec: str) -> bool:
 
 def _unknown_name(spec: str) -> UserError:
     """The refusal for a name that is neither a built-in object nor a path."""
-    close = difflib.get_close_matches(spec, OBJECT_NAMES, n=1)
+    close = difflib.get_close_matches(spec.partition("(")[0], OBJECT_NAMES, n=1)
     hint = f"did you mean {close[0]!r}? " if close else ""
     return UserError(
-        f"unknown object {spec!r}: {hint}valid names are {', '.join(OBJECT_NAMES)}, "
+        f"unknown object {spec!r}: {hint}valid names are {', '.join(OBJECT_NAMES)} "
+        "(with dimensions, e.g. concave_cube(rim_mm=25)), "
         f"or give a path to an {'/'.join(s[1:].upper() for s in MESH_SUFFIXES)} file"
     )
 
 
 def object_label(spec: str | os.PathLike) -> str:
-    """Short label for an object spec: the built-in name, or the mesh file's stem.
+    """Short label for an object spec: the built-in name (with its changed dimensions,
+    `canonical_spec`), or the mesh file's stem.
 
     Raises:
         UserError: `spec` is neither a built-in name nor path-like.
@@ -119,9 +231,9 @@ def object_label(spec: str | os.PathLike) -> str:
     spec = os.fspath(spec)
     if _is_path(spec):
         return Path(spec).stem
-    if spec not in OBJECT_NAMES:
+    if parse_builtin(spec) is None:
         raise _unknown_name(spec)
-    return spec
+    return canonical_spec(spec)
 
 
 def _check_scale(scale: float) -> float:
@@ -153,7 +265,7 @@ def _read_file(path: Path, spec: str) -> bytes:
 
 
 def _parse_file(path: Path, spec: str) -> trimesh.Trimesh:
-    """Parse a mesh file and move its bounding-box centre to the origin."""
+    """Parse a mesh file (`load_object` centres it)."""
     try:
         mesh = trimesh.load(str(path), force="mesh")
     except Exception as exc:  # parsers raise anything (struct.error, KeyError, ...)
@@ -165,7 +277,6 @@ def _parse_file(path: Path, spec: str) -> trimesh.Trimesh:
             f"{path.suffix[1:].upper()} file?"
         )
     mesh.remove_unreferenced_vertices()
-    mesh.apply_translation(-mesh.bounds.mean(axis=0))
     return mesh
 
 
@@ -271,7 +382,8 @@ def load_object(spec: str | os.PathLike, scale: float = 1.0) -> trimesh.Trimesh:
     """Build or load an object mesh, scaled about the origin, through the disk cache.
 
     Args:
-        spec: one of `OBJECT_NAMES`, or a path to an STL/OBJ/PLY file.
+        spec: one of `OBJECT_NAMES`, a variant of one with its dimensions in mm
+            (`concave_cube(rim_mm=25,depth_mm=10)`), or a path to an STL/OBJ/PLY file.
         scale: factor multiplying the geometry about the origin (e.g. 0.5, 1.5).
 
     Returns:
@@ -290,8 +402,9 @@ def load_object(spec: str | os.PathLike, scale: float = 1.0) -> trimesh.Trimesh:
         # The bytes' hash, not the mtime, decides whether an edited file is rebuilt.
         source = f"{path.resolve()}:{hashlib.sha256(data).hexdigest()}"
         where = f"mesh file {spec}"
-    elif spec in OBJECT_NAMES:
-        source, where = spec, f"object {spec!r}"
+    elif (parsed := parse_builtin(spec)) is not None:
+        source = canonical_spec(spec)
+        where = f"object {source!r}"
     else:
         raise _unknown_name(spec)
 
@@ -300,7 +413,8 @@ def load_object(spec: str | os.PathLike, scale: float = 1.0) -> trimesh.Trimesh:
     if cached is not None:
         return cached
 
-    mesh = _parse_file(path, spec) if is_path else _BUILDERS[spec]()
+    mesh = _parse_file(path, spec) if is_path else _BUILDERS[parsed[0]](**parsed[1])
+    mesh.apply_translation(-mesh.bounds.mean(axis=0))  # e.g. a dish cut below its end
     mesh.apply_scale(scale)
     _make_solid(mesh, where)
     _check_size(mesh, where)

@@ -62,21 +62,90 @@ def test_concave_cube_volume():
     mesh = objects.load_object("concave_cube")
     info = objects.summary(mesh)
     assert info["volume"] / info["hull_volume"] < 0.8
-    expected = 0.056**3 - 6 * (2 / 3) * math.pi * 0.019**3
-    assert mesh.volume == pytest.approx(expected, rel=0.03)
-    assert 2000 <= info["triangles"] <= 6000
+    half, rim, depth = 0.028, 0.0274, 0.012
+    big_r = (rim**2 + depth**2) / (2 * depth)
+    cap = math.pi * depth**2 * (3 * big_r - depth) / 3
+    assert mesh.volume == pytest.approx((2 * half) ** 3 - 6 * cap, rel=0.01)
+    assert 4000 <= info["triangles"] <= 8000
+
+
+def _flat_seen_head_on(mesh, points):
+    """Whether the +x face is flat (normal within 0.5° of +x) at each (y, z) of `points`,
+    cast head-on along -x."""
+    points = np.asarray(points, float)
+    origins = np.column_stack([np.full(len(points), 0.1), points])
+    directions = np.tile([-1.0, 0.0, 0.0], (len(points), 1))
+    hit = geometry.cast(
+        geometry.triangles_from_mesh(mesh.vertices, mesh.faces, dtype=np.float64),
+        origins, directions, np.full(len(points), 0.2),
+    )
+    assert np.all(np.asarray(hit.hit))
+    return np.asarray(hit.normal)[:, 0] > math.cos(math.radians(0.5))
+
+
+def test_concave_cube_is_flat_only_near_its_corners():
+    """SPEC §4: each cavity's rim comes within about a millimetre of the face's edge
+    midpoints: the flat part of a face is its four corner patches, no band along an edge."""
+    mesh = objects.load_object("concave_cube")
+    normal, area = mesh.face_normals, mesh.area_faces
+    flat = normal[:, 0] > math.cos(math.radians(0.5))
+    # A square of side 56 mm less a disc of radius 27.4 mm: 1 - pi 27.4^2 / 56^2 = 0.248.
+    assert area[flat].sum() / 0.056**2 == pytest.approx(1 - math.pi * 0.0274**2 / 0.056**2, abs=0.01)
+    # From 1 mm inside each edge's midpoint to the centre, the face is cavity all the way.
+    inward = np.linspace(0.001, 0.027, 27)
+    for sy, sz in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+        line = np.column_stack([sy * (0.028 - inward), sz * (0.028 - inward)])
+        assert not _flat_seen_head_on(mesh, line).any()
+    # Near a corner it is flat.
+    assert _flat_seen_head_on(mesh, [[0.026, 0.026], [-0.026, 0.024]]).all()
+    # The dimpled variant keeps bands along the edges: flat 3 mm inside each midpoint.
+    banded = objects.load_object("concave_cube(rim_mm=19,depth_mm=19)")
+    assert _flat_seen_head_on(banded, [[0.025, 0], [0, -0.025]]).all()
 
 
 def test_capped_cylinder_volume_and_shape():
     mesh = objects.load_object("capped_cylinder")
-    r, length, h, rim = 0.022, 0.060, 0.006, 0.017
+    r, length, h, rim = 0.022, 0.060, 0.006, 0.0225
     big_r = (rim**2 + h**2) / (2 * h)
+    # The dish's cap is cut from the end plane; where it overhangs the side, the part
+    # outside the cylinder (a thin ring) was never material.
     expected = math.pi * r**2 * length - math.pi * h**2 * (3 * big_r - h) / 3
-    assert mesh.volume == pytest.approx(expected, rel=0.03)
-    np.testing.assert_allclose(mesh.extents, (length, 2 * r, 2 * r), rtol=1e-6)
+    assert mesh.volume == pytest.approx(expected, rel=0.01)
+    drop = (length / 2 + big_r - h - math.sqrt(big_r**2 - r**2)) - length / 2  # < 0
+    # The facets of the cutter lie just inside its sphere: 0.05 mm of slack.
+    np.testing.assert_allclose(mesh.extents, (length + drop, 2 * r, 2 * r), atol=5e-5)
     # The dish bottom lies on the axis, `h` inside the +x end.
     on_axis = mesh.vertices[np.hypot(mesh.vertices[:, 1], mesh.vertices[:, 2]) < 1e-9]
-    assert on_axis[:, 0].max() == pytest.approx(length / 2 - h, abs=1e-6)
+    assert on_axis[:, 0].max() - mesh.bounds[0, 0] == pytest.approx(length - h, abs=1e-6)
+
+
+def test_capped_cylinder_dish_spans_the_whole_end():
+    """SPEC §4: no flat annulus between the dish and the side; the -x end is flat."""
+    mesh = objects.load_object("capped_cylinder")
+    normal, area = mesh.face_normals, mesh.area_faces
+    axial = np.abs(normal[:, 0]) > math.cos(math.radians(0.5))
+    plus = axial & (normal[:, 0] > 0)
+    minus = axial & (normal[:, 0] < 0)
+    assert area[plus].sum() == 0.0  # nothing flat faces +x
+    assert area[minus].sum() == pytest.approx(math.pi * 0.022**2, rel=0.01)
+    annulus = objects.load_object("capped_cylinder(rim_mm=17)")
+    flat = annulus.face_normals[:, 0] > math.cos(math.radians(0.5))
+    ring = math.pi * (0.022**2 - 0.017**2)
+    assert annulus.area_faces[flat].sum() == pytest.approx(ring, rel=0.02)
+
+
+def test_variants_parse_label_and_refuse():
+    assert objects.object_label("concave_cube(rim_mm=25, depth_mm=12)") == "concave_cube(rim_mm=25)"
+    assert objects.object_label("concave_cube()") == "concave_cube"
+    assert objects.parse_builtin("capped_cylinder(rim_mm=17)") == (
+        "capped_cylinder", {"rim_mm": 17.0}
+    )
+    with pytest.raises(UserError, match="unknown dimension 'rim'.*did you mean 'rim_mm'"):
+        objects.load_object("concave_cube(rim=25)")
+    with pytest.raises(UserError, match="rim_mm must be a positive number"):
+        objects.load_object("concave_cube(rim_mm=-1)")
+    with pytest.raises(UserError, match="rim_mm must be between 0 and half of side_mm"):
+        objects.load_object("concave_cube(rim_mm=40)")
 
 
 def test_scale_multiplies_volume():
@@ -248,10 +317,13 @@ def test_ray_caster_triangles_are_unit_outward(name):
     mesh = objects.load_object(name)
     tri = geometry.triangles_from_mesh(mesh.vertices, mesh.faces, dtype=np.float64)._asdict()
     tri = {key: np.asarray(value) for key, value in tri.items()}
-    n = len(mesh.faces)
+    # Booleans leave zero-area slivers (collinear corners) that keep the mesh closed; no
+    # ray can hit them, so the caster leaves them out. Every other face is there once.
+    real = np.flatnonzero(mesh.area_faces > 0)
+    n = len(real)
     # Rows are stored cluster by cluster; put the real ones back in the mesh's face order.
     face = tri.pop("face")
-    assert sorted(face[face >= 0]) == list(range(n))
+    assert sorted(face[face >= 0]) == real.tolist()
     rows = np.flatnonzero(face >= 0)[np.argsort(face[face >= 0])]
     for key in ("v0", "e1", "e2", "normal"):
         assert np.all(tri[key][face < 0] == 0), f"{key}: padding rows are degenerate"
@@ -259,10 +331,10 @@ def test_ray_caster_triangles_are_unit_outward(name):
         assert tri[key].shape == (n, 3) and tri[key].dtype == np.float64
     np.testing.assert_allclose(np.linalg.norm(tri["normal"], axis=1), 1.0, rtol=1e-9)
     np.testing.assert_allclose(
-        tri["v0"] + tri["e1"], mesh.vertices[mesh.faces[:, 1]], rtol=0, atol=1e-15
+        tri["v0"] + tri["e1"], mesh.vertices[mesh.faces[real, 1]], rtol=0, atol=1e-15
     )
     # Outward: the normals agree with trimesh's, and the divergence theorem gives +volume.
-    np.testing.assert_allclose(tri["normal"], mesh.face_normals, atol=1e-6)
+    np.testing.assert_allclose(tri["normal"], mesh.face_normals[real], atol=1e-6)
     centroid = tri["v0"] + (tri["e1"] + tri["e2"]) / 3
     area = 0.5 * np.linalg.norm(np.cross(tri["e1"], tri["e2"]), axis=1)
     volume = np.sum(area * np.einsum("ij,ij->i", centroid, tri["normal"])) / 3

@@ -90,7 +90,8 @@ def test_concave_cube_is_flat_only_near_its_corners():
     normal, area = mesh.face_normals, mesh.area_faces
     flat = normal[:, 0] > math.cos(math.radians(0.5))
     # A square of side 56 mm less a disc of radius 27.4 mm: 1 - pi 27.4^2 / 56^2 = 0.248.
-    assert area[flat].sum() / 0.056**2 == pytest.approx(1 - math.pi * 0.0274**2 / 0.056**2, abs=0.01)
+    share = area[flat].sum() / 0.056**2
+    assert share == pytest.approx(1 - math.pi * 0.0274**2 / 0.056**2, abs=0.01)
     # From 1 mm inside each edge's midpoint to the centre, the face is cavity all the way.
     inward = np.linspace(0.001, 0.027, 27)
     for sy, sz in ((1, 0), (-1, 0), (0, 1), (0, -1)):

@@ -77,7 +77,9 @@ def _flat_seen_head_on(mesh, points):
     directions = np.tile([-1.0, 0.0, 0.0], (len(points), 1))
     hit = geometry.cast(
         geometry.triangles_from_mesh(mesh.vertices, mesh.faces, dtype=np.float64),
-        origins, directions, np.full(len(points), 0.2),
+        origins,
+        directions,
+        np.full(len(points), 0.2),
     )
     assert np.all(np.asarray(hit.hit))
     return np.asarray(hit.normal)[:, 0] > math.cos(math.radians(0.5))
@@ -139,7 +141,8 @@ def test_variants_parse_label_and_refuse():
     assert objects.object_label("concave_cube(rim_mm=25, depth_mm=12)") == "concave_cube(rim_mm=25)"
     assert objects.object_label("concave_cube()") == "concave_cube"
     assert objects.parse_builtin("capped_cylinder(rim_mm=17)") == (
-        "capped_cylinder", {"rim_mm": 17.0}
+        "capped_cylinder",
+        {"rim_mm": 17.0},
     )
     with pytest.raises(UserError, match="unknown dimension 'rim'.*did you mean 'rim_mm'"):
         objects.load_object("concave_cube(rim=25)")

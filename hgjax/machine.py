@@ -38,7 +38,8 @@ class Phase(enum.IntEnum):
 RECOVERY_FACTORS = (0.5, 0.25, 0.0)
 """Recovery attempt a retries the failed displacement scaled by RECOVERY_FACTORS[a]:
 half the step, a quarter of it, then 0 — a re-approach of the last good contact along
-its normal. After the last one the contact is lost for good."""
+its normal. After `params.recovery_attempts` of them (all three by default; 0: none, a
+failed probe loses the contact at once) the contact is lost for good."""
 
 
 class Fingers(NamedTuple):
@@ -111,7 +112,8 @@ def _finger_transition(f: Fingers, touched, sigma, moved, params: ControllerPara
 
     def in_law(f):
         concave = _belief(f.concave, sigma, params)
-        lost = Fingers(jnp.int32(Phase.RECOVER), f.concave, jnp.int32(0), moved)
+        failed = jnp.where(params.recovery_attempts > 0, Phase.RECOVER, Phase.TIMEOUT)
+        lost = Fingers(failed.astype(jnp.int32), f.concave, jnp.int32(0), moved)
         kept = Fingers(_law_phase(concave), concave, jnp.int32(0), f.pending)
         return jax.tree.map(lambda a, b: jnp.where(touched, a, b), kept, lost)
 
@@ -119,7 +121,7 @@ def _finger_transition(f: Fingers, touched, sigma, moved, params: ControllerPara
         concave = _belief(f.concave, sigma, params)
         back = Fingers(_law_phase(concave), concave, jnp.int32(0), jnp.zeros_like(f.pending))
         attempt = f.attempt + 1
-        exhausted = attempt >= len(RECOVERY_FACTORS)
+        exhausted = attempt >= jnp.minimum(params.recovery_attempts, len(RECOVERY_FACTORS))
         phase = jnp.where(exhausted, Phase.TIMEOUT, Phase.RECOVER).astype(jnp.int32)
         again = Fingers(phase, f.concave, attempt, f.pending)
         return jax.tree.map(lambda a, b: jnp.where(touched, a, b), back, again)

@@ -53,6 +53,9 @@ class ControllerParams:
     """A fingertip farther than this from its IK target is unreachable (m)."""
     link_margin: float = 0.001
     """Length at each link's tip end not tested against the object (m): the touching end."""
+    recovery_attempts: float = 3.0
+    """How many of the recovery heuristics (`machine.RECOVERY_FACTORS`, in order) a finger
+    tries after a failed probe before its contact counts as lost; a whole number, 0–3."""
     switching: bool = dataclasses.field(default=True, metadata=dict(static=True))
     """Static: the switching controller (True) or the convex-only one (False)."""
 

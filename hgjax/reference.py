@@ -102,7 +102,7 @@ class Finger:
                 self.phase = Phase.CONCAVE if self.concave else Phase.CONVEX
                 self.attempt = 0
             else:
-                self.phase = Phase.RECOVER
+                self.phase = Phase.RECOVER if params.recovery_attempts > 0 else Phase.TIMEOUT
                 self.attempt = 0
                 self.pending = np.asarray(moved, float).copy()
         elif self.phase == Phase.RECOVER:
@@ -114,5 +114,5 @@ class Finger:
                 self.pending = np.zeros(3)
             else:
                 self.attempt += 1
-                if self.attempt >= len(RECOVERY_FACTORS):
+                if self.attempt >= min(params.recovery_attempts, len(RECOVERY_FACTORS)):
                     self.phase = Phase.TIMEOUT

@@ -26,10 +26,14 @@ from hgjax.params import ControllerParams
 from hgjax.probe import Pose, first_touch, probe
 
 HISTORY = 16
-"""Probes of contact history kept to tell a stuck equilibrium from cycling at timeout."""
-STUCK_FRACTION = 0.5
-"""At timeout, contacts that stayed within this fraction of a step of their mean over
-the last HISTORY probes were stuck at an equilibrium; otherwise they were cycling."""
+"""Probes of contact history kept to tell a settled search from cycling at timeout."""
+SETTLED_STEPS = 1.0
+"""At timeout, a search whose contacts all stayed within this many step sizes of their
+mean position over the last HISTORY probes had settled at an equilibrium (above the done
+thresholds: `timeout_equilibrium`); otherwise it was still cycling. With a fixed step a
+settled search does not stop: it jitters about its equilibrium, a contact alternating
+between points about one step apart (half a step from their mean), or three or four
+(up to about a step from it). A search that wanders farther is cycling."""
 
 
 class Status(enum.IntEnum):
@@ -88,6 +92,7 @@ class Result(NamedTuple):
     recoveries: jnp.ndarray  # () int32
     force_residual: jnp.ndarray  # () |f_n| at the end
     moment_residual: jnp.ndarray  # () |m_n| at the end, m
+    spread_steps: jnp.ndarray  # () `spread` of the last HISTORY contacts, in step sizes
     x: jnp.ndarray  # (k, 3) final contacts, m
     n: jnp.ndarray  # (k, 3) final sensed normals
 
@@ -208,12 +213,23 @@ def step(
     )
 
 
+def spread(history):
+    """How far the contacts strayed from their mean position: max over probes and fingers
+    of |x − mean x| for a history (P, k, 3) of contacts, m. NumPy or JAX arrays."""
+    return jnp.max(jnp.linalg.norm(history - jnp.mean(history, axis=0), axis=-1))
+
+
+def settled(spread_steps):
+    """Whether a search that timed out had settled (`SETTLED_STEPS`)."""
+    return spread_steps <= SETTLED_STEPS
+
+
 def result(s: Trial, inputs: TrialInputs, params: ControllerParams) -> Result:
     f_n, m_n = controller.net_wrench(s.x, s.n)
-    spread = jnp.max(jnp.linalg.norm(s.history - jnp.mean(s.history, axis=0), axis=-1))
-    stuck = spread < STUCK_FRACTION * inputs.step_size
+    spread_steps = spread(s.history) / inputs.step_size
     by_status = jnp.array([NO_OUTCOME, 0, 1, 3, 4, 5], jnp.int32)  # Status -> OUTCOMES index
-    outcome = by_status[s.status] + jnp.where((s.status == Status.TIMEOUT) & ~stuck, 1, 0)
+    cycling = (s.status == Status.TIMEOUT) & ~settled(spread_steps)
+    outcome = by_status[s.status] + jnp.where(cycling, 1, 0)
     return Result(
         outcome=outcome.astype(jnp.int32),
         time_s=s.t,
@@ -221,6 +237,7 @@ def result(s: Trial, inputs: TrialInputs, params: ControllerParams) -> Result:
         recoveries=s.recoveries,
         force_residual=jnp.linalg.norm(f_n),
         moment_residual=jnp.linalg.norm(m_n),
+        spread_steps=spread_steps,
         x=s.x,
         n=s.n,
     )

@@ -93,8 +93,26 @@ def default_chunk(devices) -> int:
 
 
 def base_params(sweep: Sweep) -> ControllerParams:
-    """The sweep's controller parameters; step size and controller come per trial."""
+    """The sweep's controller parameters, before any experiment's own; step size and
+    controller come per trial."""
     return ControllerParams(**sweep.controller, noise_rad=sweep.noise_rad)
+
+
+def cut_chunks(sweep: Sweep, trials: pd.DataFrame, size: int):
+    """The sweep's chunks, (rows, params): runs of at most `size` trials in expansion
+    order, each within one set of controller parameters (experiments that share theirs
+    share chunks). The parameters are data to the compiled program, so every chunk runs
+    on the same one. Cut from the whole sweep, the same for every process and rerun."""
+    params = {e.id: e.params() for e in sweep.experiments}
+    ids: dict[ControllerParams, int] = {}
+    group = np.array([ids.setdefault(params[e], len(ids)) for e in trials["experiment"]])
+    starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+    ends = np.r_[starts[1:], len(trials)]
+    chunks = []
+    for a, b in zip(starts, ends, strict=True):
+        p = params[trials["experiment"].iloc[a]]
+        chunks += [(trials.iloc[i : min(i + size, b)], p) for i in range(a, b, size)]
+    return chunks
 
 
 def object_keys(trials: pd.DataFrame) -> list[tuple[str, float]]:
@@ -138,6 +156,7 @@ def result_columns(res: rollout.Result, n: int) -> dict[str, np.ndarray]:
         "recoveries": res.recoveries.astype(int),
         "force_residual": res.force_residual.astype(float),
         "moment_residual": res.moment_residual.astype(float),
+        "spread_steps": res.spread_steps.astype(float),
     }
     for i, f in enumerate(FINGERS):
         for j, axis in enumerate("xyz"):
@@ -302,21 +321,20 @@ def run_sweep(
     size = min(chunk_size or sweep.chunk_size or default_chunk(devices), len(trials))
     size = -(-size // len(devices)) * len(devices)
     hand = kinematics.make_hand()
-    params = base_params(sweep)
     program = None
     index, count = process
-    # Chunks are cut from the whole sweep, so every process (and every rerun) cuts the same
-    # ones; a chunk whose trials are all done is skipped.
-    chunks = [trials.iloc[i : i + size] for i in range(0, len(trials), size)]
-    mine = [c for c in chunks[index::count] if not set(c["trial_id"]) <= done_ids]
+    # Every process (and every rerun) cuts the same chunks; one whose trials are all done
+    # is skipped.
+    chunks = cut_chunks(sweep, trials, size)
+    mine = [(c, p) for c, p in chunks[index::count] if not set(c["trial_id"]) <= done_ids]
     with tqdm(
-        total=sum(len(c) for c in mine),
+        total=sum(len(c) for c, _ in mine),
         unit="trial",
         disable=not progress,
         desc=f"{sweep.name}",
         dynamic_ncols=True,
     ) as bar:
-        for rows in mine:
+        for rows, params in mine:
             inputs = trial_inputs(rows, size, keys)
             if program is None:
                 bar.set_postfix_str("compiling")
@@ -348,7 +366,7 @@ def run_sweep(
     )
     _atomic_write(out / "run.json", lambda p: p.write_text(json.dumps(info, indent=2)))
     if sweep.record:
-        write_records(out, sweep, trials, objects, keys, hand, params)
+        write_records(out, sweep, trials, objects, keys, hand)
     if report:
         from hgjax.report import write_report
 
@@ -400,12 +418,13 @@ def run_info(n_trials, n_run, wall_s, compile_s, batch, triangles, devices, lane
     }
 
 
-def write_records(out, sweep, trials, objects, keys, hand, params) -> None:
+def write_records(out, sweep, trials, objects, keys, hand) -> None:
     """Whole per-probe records of the first `sweep.record` trials of each experiment."""
-    probes = rollout.max_probes(params)
-    trace = jax.jit(partial(rollout.trace, probes=probes))
     frames = []
-    for _, exp_rows in trials.groupby("experiment", sort=False):
+    for exp in sweep.experiments:
+        exp_rows = trials[trials["experiment"] == exp.id]
+        params = exp.params()
+        trace = jax.jit(partial(rollout.trace, probes=rollout.max_probes(params)))
         for _, row in exp_rows.head(sweep.record).iterrows():
             one = jax.tree.map(lambda a: a[0], trial_inputs(row.to_frame().T, 1, keys))
             _, rec = trace(hand, objects, one, params)

@@ -19,7 +19,7 @@ from hgjax import reference
 from hgjax.kinematics import IK_DAMPING, IK_ITERATIONS, PITCH_WEIGHT
 from hgjax.machine import Phase
 from hgjax.params import ControllerParams
-from hgjax.rollout import HISTORY, OUTCOMES, STUCK_FRACTION, noise_key, seed_words
+from hgjax.rollout import HISTORY, OUTCOMES, noise_key, seed_words, settled, spread
 from hgjax.scene import (
     APPROACH_STAGES,
     DOFS_PER_FINGER,
@@ -243,11 +243,8 @@ def simulate(
         elif any(f.phase == Phase.TIMEOUT for f in fingers):
             status = "lost_contact"
         elif t >= params.t_max:
-            hist = np.array(history)
-            spread = np.max(np.linalg.norm(hist - hist.mean(axis=0), axis=-1))
-            status = (
-                "timeout_equilibrium" if spread < STUCK_FRACTION * step_size else "timeout_cycling"
-            )
+            spread_steps = float(spread(np.array(history))) / step_size
+            status = "timeout_equilibrium" if settled(spread_steps) else "timeout_cycling"
     assert status in OUTCOMES
     f_n, m_n = reference.net_wrench(x, n)
     return SerialResult(

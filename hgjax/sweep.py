@@ -73,9 +73,11 @@ import pandas as pd
 from scipy.spatial.transform import Rotation
 
 from hgjax.errors import UserError
+from hgjax.machine import RECOVERY_FACTORS
 from hgjax.params import NUMERIC_FIELDS, ControllerParams
+from scenes.objects import OBJECT_NAMES, canonical_spec, parse_builtin
+from scenes.objects import object_label as _mesh_label
 
-BUILTIN_OBJECTS = ("sphere", "cube", "concave_cube", "capped_cylinder")
 CONTROLLERS = ("convex", "switching")
 POSES = ("orientation", "random")
 MAX_ORIENTATIONS = 10_000
@@ -98,9 +100,11 @@ _FACTOR_DEFAULTS: dict[str, Any] = {
     "pose": "orientation",
     "position_sd_mm": 3.0,
 }
-_EXPERIMENT_KEYS = ("id", "objects", *_FACTOR_DEFAULTS)
+_EXPERIMENT_KEYS = ("id", "objects", "controller", "sensing", *_FACTOR_DEFAULTS)
 _CONTROLLER_KEYS = tuple(f for f in NUMERIC_FIELDS if f not in ("step_size", "noise_rad"))
 _MAY_BE_ZERO = ("dwell", "clearance", "link_margin")
+_INTEGERS = {"recovery_attempts": (0, len(RECOVERY_FACTORS))}
+"""[controller] keys that take whole numbers, with their (least, most)."""
 _ID_PATTERN = re.compile(r"[a-z0-9_]+")
 _MISSING = object()
 
@@ -116,7 +120,8 @@ class Experiment:
 
     id: str
     objects: tuple[str, ...]
-    """Built-in names, or absolute paths of mesh files."""
+    """Built-in names (`canonical_spec`: with their changed dimensions), or absolute
+    paths of mesh files."""
     scales: tuple[float, ...]
     controllers: tuple[str, ...]
     step_sizes_mm: tuple[float, ...]
@@ -126,6 +131,14 @@ class Experiment:
     trials: int
     pose: str
     position_sd_mm: float
+    controller: tuple[tuple[str, float], ...] = ()
+    """`ControllerParams` overrides: the sweep's [controller], then this experiment's."""
+    noise_rad: float = 0.0
+    """Sensing noise: this experiment's `sensing.noise_deg`, else the sweep's."""
+
+    def params(self) -> ControllerParams:
+        """The experiment's controller parameters; step size and controller come per trial."""
+        return ControllerParams(**dict(self.controller), noise_rad=self.noise_rad)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -183,8 +196,9 @@ def parse_sweep(text: str, source: str = "<sweep>", base_dir: str | Path = Path(
     _check_keys(doc, _TOP_KEYS, source)
     defaults = dict(_FACTOR_DEFAULTS)
     defaults.update(_check_factors(_table(doc, "defaults", source), f"{source}: [defaults]"))
-    sensing = _table(doc, "sensing", source)
-    _check_keys(sensing, ("noise_deg",), f"{source}: [sensing]")
+    controller = _check_controller(_table(doc, "controller", source), f"{source}: [controller]")
+    noise_rad = _check_sensing(_table(doc, "sensing", source), f"{source}: [sensing]", 0.0)
+    defaults.update(controller=controller, noise_rad=noise_rad)
     run = _table(doc, "run", source)
     _check_keys(run, ("chunk_size", "record"), f"{source}: [run]")
     return Sweep(
@@ -194,10 +208,8 @@ def parse_sweep(text: str, source: str = "<sweep>", base_dir: str | Path = Path(
         experiments=_check_experiments(
             doc.get("experiment", _MISSING), defaults, source, Path(base_dir)
         ),
-        controller=_check_controller(_table(doc, "controller", source), f"{source}: [controller]"),
-        noise_rad=math.radians(
-            _check_number(sensing.get("noise_deg", 0.0), f"{source}: [sensing]", "noise_deg")
-        ),
+        controller=controller,
+        noise_rad=noise_rad,
         chunk_size=(
             _check_int(run["chunk_size"], f"{source}: [run]", "chunk_size", 1)
             if "chunk_size" in run
@@ -208,19 +220,10 @@ def parse_sweep(text: str, source: str = "<sweep>", base_dir: str | Path = Path(
     )
 
 
-def controller_params(sweep: Sweep, controller: str, step_size_mm: float) -> ControllerParams:
-    """The `ControllerParams` of one cell: [controller] overrides, noise, step and switch."""
-    return ControllerParams(
-        **sweep.controller,
-        noise_rad=sweep.noise_rad,
-        step_size=step_size_mm / 1000.0,
-        switching=controller == "switching",
-    )
-
-
 def object_label(spec: str) -> str:
-    """The `object` column for an object spec: the built-in name, or the mesh file's stem."""
-    return spec if spec in BUILTIN_OBJECTS else Path(spec).stem
+    """The `object` column for an object spec: the built-in name (with its changed
+    dimensions), or the mesh file's stem."""
+    return _mesh_label(spec)
 
 
 def plan(sweep: Sweep) -> dict:
@@ -455,10 +458,24 @@ def _check_controller(table: dict, where: str) -> dict[str, float]:
         if key in table:
             raise UserError(f"{where}: {key} cannot be set here: {hint}")
     _check_keys(table, _CONTROLLER_KEYS, where)
-    return {
-        key: _check_number(value, where, key, positive=key not in _MAY_BE_ZERO)
-        for key, value in table.items()
-    }
+    out = {}
+    for key, value in table.items():
+        if key in _INTEGERS:
+            least, most = _INTEGERS[key]
+            if _check_int(value, where, key, least) > most:
+                _fail(where, key, f"must be an integer from {least} to {most}", value)
+            out[key] = float(value)
+        else:
+            out[key] = _check_number(value, where, key, positive=key not in _MAY_BE_ZERO)
+    return out
+
+
+def _check_sensing(table: dict, where: str, default: float) -> float:
+    """[sensing] (or an experiment's `sensing`) as the noise in radians."""
+    _check_keys(table, ("noise_deg",), where)
+    if "noise_deg" not in table:
+        return default
+    return math.radians(_check_number(table["noise_deg"], where, "noise_deg"))
 
 
 def _check_experiments(value: Any, defaults: dict, source: str, base_dir: Path):
@@ -488,6 +505,11 @@ def _check_experiment(table: dict, index: int, defaults: dict, source: str, base
     objects = _check_objects(table.get("objects", _MISSING), where, base_dir)
     explicit = _check_factors({k: v for k, v in table.items() if k in _FACTOR_CHECKS}, where)
     fields = {**defaults, **explicit}
+    own = _check_controller(_table(table, "controller", where), f"{where}: controller")
+    fields["controller"] = tuple({**defaults["controller"], **own}.items())
+    fields["noise_rad"] = _check_sensing(
+        _table(table, "sensing", where), f"{where}: sensing", defaults["noise_rad"]
+    )
     if fields["pose"] == "random":
         for key, off in (("orientations_deg", ()), ("perturb_deg", 0.0)):
             if explicit.get(key, off) != off:
@@ -514,8 +536,16 @@ def _check_objects(value: Any, where: str, base_dir: Path) -> tuple[str, ...]:
 
 
 def _resolve_object(name: str, where: str, base_dir: Path) -> str:
-    if name in BUILTIN_OBJECTS:
-        return name
+    try:
+        builtin = parse_builtin(name)
+    except UserError as err:
+        raise UserError(f"{where}: objects: {err}") from None
+    if builtin is not None:
+        try:
+            _mesh_label(name)
+        except UserError as err:
+            raise UserError(f"{where}: objects: {err}") from None
+        return canonical_spec(name)
     path = base_dir / name
     try:
         path = path.resolve()
@@ -523,12 +553,12 @@ def _resolve_object(name: str, where: str, base_dir: Path) -> str:
     except (OSError, ValueError):  # e.g. a NUL byte in the name
         found = False
     if not found:
-        hint = difflib.get_close_matches(name, BUILTIN_OBJECTS, n=1)
+        hint = difflib.get_close_matches(name, OBJECT_NAMES, n=1)
         hint = f" (did you mean {hint[0]!r}?)" if hint else ""
         _fail(
             where,
             "objects",
             f"has {name!r}, neither a built-in object "
-            f"({', '.join(BUILTIN_OBJECTS)}) nor a mesh file ({str(path)!r} not found){hint}",
+            f"({', '.join(OBJECT_NAMES)}) nor a mesh file ({str(path)!r} not found){hint}",
         )
     return str(path)

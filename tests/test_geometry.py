@@ -55,6 +55,13 @@ def _mesh(name: str) -> trimesh.Trimesh:
     return scene.build_scene(name).mesh
 
 
+def _pad() -> int:
+    """The padded triangle count that holds every built-in object, as the runner pads."""
+    from hgjax.runner import padded
+
+    return padded(max(len(_mesh(name).faces) for name in OBJECT_NAMES))
+
+
 def _f32(a) -> np.ndarray:
     """float64 values that float32 holds exactly."""
     return np.asarray(a, np.float32).astype(np.float64)
@@ -432,10 +439,11 @@ def _assert_same_hits(got, want, what):
 @pytest.mark.parametrize("name", OBJECT_NAMES)
 def test_clusters_hold_every_face_once_in_boxes_that_contain_them(name):
     mesh = _mesh(name)
-    tris = geometry.triangles_from_mesh(mesh.vertices, mesh.faces, pad_to=4608)
+    tris = geometry.triangles_from_mesh(mesh.vertices, mesh.faces, pad_to=_pad())
     face = np.asarray(tris.face)
-    assert len(face) % geometry.CLUSTER == 0 and len(face) >= 4608
-    assert sorted(face[face >= 0]) == list(range(len(mesh.faces)))
+    assert len(face) % geometry.CLUSTER == 0 and len(face) >= _pad()
+    # Zero-area slivers of a boolean (no ray hits them) are left out; every other face is in.
+    assert sorted(face[face >= 0]) == np.flatnonzero(mesh.area_faces > 0).tolist()
     corners = mesh.vertices[mesh.faces]  # float64 corners in the mesh's order
     lo, hi = np.asarray(tris.lo), np.asarray(tris.hi)
     for j, rows in enumerate(face.reshape(-1, geometry.CLUSTER)):
@@ -457,7 +465,7 @@ def test_cast_equals_brute_force_exactly(name, dtype):
     rollout-like rays and the aimed, random and inside rays of `_rays`: every field of
     every hit, bit for bit (the same arithmetic on the same triangles)."""
     mesh = _mesh(name)
-    tris = geometry.triangles_from_mesh(mesh.vertices, mesh.faces, pad_to=4608, dtype=dtype)
+    tris = geometry.triangles_from_mesh(mesh.vertices, mesh.faces, pad_to=_pad(), dtype=dtype)
     o, d, n = _probe_like_rays(name, 600, seed=1)
     o2, d2, _ = _rays(name)
     origin, direction = np.concatenate([o, o2]), np.concatenate([d, d2])
@@ -481,7 +489,7 @@ def test_open_rays_go_to_the_brute_force(monkeypatch, open_rays):
     names = ["sphere", "concave_cube", "capped_cylinder", "cube"]
     meshes = geometry.stack(
         [
-            geometry.triangles_from_mesh(_mesh(m).vertices, _mesh(m).faces, pad_to=4608)
+            geometry.triangles_from_mesh(_mesh(m).vertices, _mesh(m).faces, pad_to=_pad())
             for m in names
         ]
     )

@@ -145,10 +145,12 @@ def _run_both(steps, params, transition=TRANSITION, switching_arg=None):
     return np.array(phases)
 
 
+@pytest.mark.parametrize("attempts", [3, 1, 0])
 @pytest.mark.parametrize("params", [SWITCHING, CONVEX_ONLY], ids=["switching", "convex"])
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=40, deadline=None)
 @given(steps=episodes())
-def test_machine_matches_reference(params, steps):
+def test_machine_matches_reference(params, attempts, steps):
+    params = params.replace(recovery_attempts=float(attempts))
     phases = _run_both(steps, params)
     if not params.switching:
         assert not np.any(phases == Phase.CONCAVE)
@@ -192,6 +194,21 @@ def test_recovery_ladder_half_quarter_zero_then_timeout():
     assert RECOVERY_FACTORS == (0.5, 0.25, 0.0)
     np.testing.assert_array_equal(f.phase, Phase.TIMEOUT)
     np.testing.assert_array_equal(COMMAND(f, law), 0.0)
+
+
+@pytest.mark.parametrize("attempts", [0, 1, 2])
+def test_fewer_recovery_attempts_lose_the_contact_sooner(attempts):
+    """`recovery_attempts` n: n retries (the first n factors), then the contact is lost;
+    with 0 a failed probe loses it at once."""
+    params = SWITCHING.replace(recovery_attempts=float(attempts))
+    f = TRANSITION(_fingers(Phase.CONVEX), _event(False, 0.0, MOVE), params)
+    law = np.full((K, 3), 9.0)
+    for a in range(attempts):
+        np.testing.assert_array_equal(f.phase, Phase.RECOVER)
+        cmd = COMMAND(f, law)
+        np.testing.assert_array_equal(cmd, RECOVERY_FACTORS[a] * MOVE, err_msg=f"attempt {a}")
+        f = TRANSITION(f, _event(False, 0.0, cmd), params)
+    np.testing.assert_array_equal(f.phase, Phase.TIMEOUT)
 
 
 @pytest.mark.parametrize("attempt", range(len(RECOVERY_FACTORS)))

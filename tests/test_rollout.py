@@ -12,12 +12,12 @@ from scipy.spatial.transform import Rotation
 
 from hgjax import geometry, kinematics, rollout, serial
 from hgjax.params import ControllerParams
+from hgjax.runner import padded
 from hgjax.scene import build_scene
 
 OBJECTS = ("sphere", "cube", "concave_cube", "capped_cylinder")
-PAD = 4608
-PROBES = 801  # rollout.max_probes of the default parameters
 PARAMS = ControllerParams()
+PROBES = rollout.max_probes(PARAMS)
 
 
 def _poses(seed, n):
@@ -49,7 +49,8 @@ def _inputs(quat, steps, switching, obj, seeds=None):
 @pytest.fixture(scope="module")
 def objects():
     """All four study objects in one stack, as the runner gives them to the rollout."""
-    return geometry.stack([build_scene(o).triangles(pad_to=PAD, dtype=np.float64) for o in OBJECTS])
+    pad = padded(max(len(build_scene(o).mesh.faces) for o in OBJECTS))
+    return geometry.stack([build_scene(o).triangles(pad_to=pad, dtype=np.float64) for o in OBJECTS])
 
 
 @pytest.fixture(scope="module")
@@ -161,6 +162,9 @@ def test_lane_pool_gives_every_trial_the_result_of_one_batch(objects):
         (rollout.Status.RUNNING, 0.0, None),
         (rollout.Status.DONE, 0.0, "done"),
         (rollout.Status.TIMEOUT, 0.0, "timeout_equilibrium"),
+        # One of 16 contacts 2 mm off: 1.875 mm from the mean, within one 2 mm step.
+        (rollout.Status.TIMEOUT, 0.002, "timeout_equilibrium"),
+        (rollout.Status.TIMEOUT, 0.0022, "timeout_cycling"),  # 2.06 mm from the mean
         (rollout.Status.TIMEOUT, 0.01, "timeout_cycling"),
         (rollout.Status.LOST, 0.0, "lost_contact"),
         (rollout.Status.UNREACHABLE, 0.0, "unreachable"),
@@ -186,5 +190,8 @@ def test_each_status_ends_as_its_outcome(status, spread, outcome):
     inputs = rollout.TrialInputs(
         quat=None, pos=None, step_size=jnp.asarray(0.002), switching=None, seed=None, obj=None
     )
-    got = int(rollout.result(s, inputs, PARAMS).outcome)
-    assert got == (rollout.NO_OUTCOME if outcome is None else rollout.OUTCOMES.index(outcome))
+    res = rollout.result(s, inputs, PARAMS)
+    assert int(res.outcome) == (
+        rollout.NO_OUTCOME if outcome is None else rollout.OUTCOMES.index(outcome)
+    )
+    assert float(res.spread_steps) == pytest.approx(spread * 15 / 16 / 0.002)

@@ -13,7 +13,7 @@ import jax
 import pandas as pd
 import pytest
 
-from hgjax import rollout
+from hgjax import rollout, stats
 from hgjax.errors import UserError
 from hgjax.report import write_report
 from hgjax.runner import default_lanes, run_sweep
@@ -274,35 +274,77 @@ def test_sharding_over_devices_changes_no_trial(runs, tmp_path, devices, chunk):
     pd.testing.assert_frame_equal(tp, ta, check_exact=False, rtol=1e-5, atol=1e-7)
 
 
-STUDY = _sphere_and_concave_cube("small_study", seed=3, trials=4, steps="[2, 4]", angles="[0, 30]")
+STUDY = """
+name = "small_study"
+seed = 3
+[defaults]
+controllers = ["convex", "switching"]
+step_sizes_mm = [1, 2]
+[[experiment]]
+id = "sphere"
+objects = ["sphere"]
+orientations_deg = []
+trials = 4
+step_sizes_mm = [2, 4]
+[[experiment]]
+id = "concave_cube"
+objects = ["concave_cube"]
+orientations_deg = {start = 0, stop = 90, step = 15}
+trials = 2
+[[experiment]]
+id = "cylinder"
+objects = ["capped_cylinder"]
+orientations_deg = [0, 15]
+trials = 4
+"""
+"""The study's findings at CI size: the small steps, where the study's controllers mostly
+succeed on flat and convex objects."""
 
 
 @pytest.fixture(scope="module")
 def small_study(runs, tmp_path_factory):
     out = tmp_path_factory.mktemp("study") / "run"
     return pd.read_parquet(
-        run_sweep(parse_sweep(STUDY, "study.toml"), out, chunk_size=8, progress=False, report=False)
+        run_sweep(
+            parse_sweep(STUDY, "study.toml"), out, chunk_size=64, progress=False, report=False
+        )
         / "trials.parquet"
     )
 
 
+def _paired(table, experiment):
+    """The experiment's convex-only and switching trials, paired by pose."""
+    g = table[table["experiment"] == experiment]
+    keys = ["object", "scale", "step_size_mm", "orientation_deg", "trial"]
+    return g[g["controller"] == "convex"].merge(
+        g[g["controller"] == "switching"], on=keys, suffixes=("_c", "_s")
+    )
+
+
 def test_controllers_agree_on_the_sphere(small_study):
-    sphere = small_study[small_study["experiment"] == "sphere"]
-    rate = sphere.groupby("controller")["success"].mean()
-    assert abs(rate["switching"] - rate["convex"]) <= 0.25, rate.to_dict()
+    """On a convex surface the curvature estimate never says concave: the switching
+    controller is the convex-only one, trial by trial on the same poses."""
+    pairs = _paired(small_study, "sphere")
+    assert len(pairs) == 8  # 2 step sizes x 4 trials
+    for column in ("outcome", "n_probes", "time_s"):
+        assert (pairs[f"{column}_c"] == pairs[f"{column}_s"]).all(), column
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "not reproduced: on hgjax's concave cube the convex-only controller escapes the dimples "
-        "onto the parallel flat rims and succeeds as often as the switching one (see report)"
-    ),
+@pytest.mark.parametrize(
+    "experiment, orientations",
+    [("concave_cube", None), ("cylinder", (0.0, 15.0))],
+    ids=["concave_cube", "capped_cylinder_0_15"],
 )
-def test_switching_beats_convex_on_the_concave_cube(small_study):
-    cube = small_study[small_study["experiment"] == "concave_cube"]
-    rate = cube.groupby("controller")["success"].mean()
-    assert rate["switching"] >= rate["convex"] + 0.2, rate.to_dict()
+def test_switching_beats_convex_on_concave_objects(small_study, experiment, orientations):
+    """The study's finding: switching far ahead on the concave cube, and on the capped
+    cylinder where a fingertip lands in the dish (0-15°), significant by Fisher's test."""
+    g = small_study[small_study["experiment"] == experiment]
+    if orientations is not None:
+        assert set(g["orientation_deg"]) == set(orientations)
+    res = stats.fisher_controller(g)
+    rate = g.groupby("controller")["success"].mean()
+    assert rate["switching"] > rate["convex"], rate.to_dict()
+    assert res["p"] < stats.ALPHA, (res["table"], res["p"])
 
 
 def _random_sweep(trials: int, steps: str) -> str:

@@ -15,9 +15,9 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from hgjax.errors import UserError
+from hgjax.params import ControllerParams
 from hgjax.sweep import (
     COLUMNS,
-    controller_params,
     expand,
     load_sweep,
     object_label,
@@ -190,12 +190,52 @@ def test_defaults_and_overrides():
 
 def test_controller_and_sensing_reach_params():
     sweep = _parse("[controller]\ntau_f = 0.2\ndwell = 0\n[sensing]\nnoise_deg = 2\n" + MINIMAL)
-    params = controller_params(sweep, "convex", 4.0)
+    params = sweep.experiments[0].params()
     assert params.tau_f == 0.2 and params.dwell == 0.0
-    assert params.step_size == pytest.approx(0.004)
     assert params.noise_rad == pytest.approx(math.radians(2))
-    assert params.switching is False
-    assert controller_params(sweep, "switching", 1.0).switching is True
+    assert params.a1 == ControllerParams().a1
+
+
+def test_an_experiment_overrides_controller_and_sensing():
+    sweep = _parse(
+        "[controller]\ntau_f = 0.2\ndwell = 0\n[sensing]\nnoise_deg = 2\n"
+        '[[experiment]]\nid = "a"\nobjects = ["cube"]\n'
+        '[[experiment]]\nid = "b"\nobjects = ["cube"]\n'
+        "controller = {tau_f = 0.05, recovery_attempts = 0}\nsensing = {noise_deg = 0}\n"
+    )
+    a, b = (e.params() for e in sweep.experiments)
+    assert (a.tau_f, a.dwell, a.recovery_attempts) == (0.2, 0.0, 3.0)
+    assert a.noise_rad == pytest.approx(math.radians(2))
+    assert (b.tau_f, b.dwell, b.recovery_attempts, b.noise_rad) == (0.05, 0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize(
+    "table, message",
+    [
+        (
+            "controller = {recovery_attempts = 4}",
+            "recovery_attempts must be an integer from 0 to 3",
+        ),
+        ("controller = {recovery_attempts = 1.5}", "recovery_attempts must be an integer >= 0"),
+        ("controller = {tau = 1}", "unknown key 'tau'"),
+        ("controller = {step_size = 1}", "step_size cannot be set here"),
+        ("sensing = {noise = 1}", "unknown key 'noise'"),
+        ("sensing = {noise_deg = -1}", "noise_deg must be a non-negative number"),
+    ],
+)
+def test_experiment_overrides_are_checked(table, message):
+    with pytest.raises(UserError, match=message):
+        _parse(f'[[experiment]]\nid = "a"\nobjects = ["cube"]\n{table}\n')
+
+
+def test_object_variants_are_built_in_objects():
+    sweep = _parse(
+        '[[experiment]]\nid = "a"\nobjects = ["concave_cube(depth_mm=10, rim_mm=25)", "cube"]\n'
+    )
+    assert sweep.experiments[0].objects == ("concave_cube(rim_mm=25,depth_mm=10)", "cube")
+    assert set(expand(sweep)["object"]) == {"concave_cube(rim_mm=25,depth_mm=10)", "cube"}
+    with pytest.raises(UserError, match="unknown dimension 'rim'.*did you mean 'rim_mm'"):
+        _parse('[[experiment]]\nid = "a"\nobjects = ["concave_cube(rim=25)"]\n')
 
 
 def test_mesh_path_resolves_relative_to_sweep(tmp_path):

@@ -1,4 +1,5 @@
-"""The results report of a run directory: summary.csv, stats.json, figures, report.md.
+"""The results report of a run directory: summary.csv, stats.json, study.json, figures,
+report.md.
 
 `write_report(run_dir)` reads `trials.parquet` and writes next to it. Every file is
 written atomically (a temporary file, then `os.replace`), so a reader or a crashed run
@@ -28,6 +29,7 @@ from hgjax.stats import (
     experiment_stats,
     summary_table,
 )
+from hgjax.study import study_rows, verdict_counts
 from hgjax.workers import ONE_THREAD, Workers
 
 NUMERIC_COLUMNS = ("scale", "step_size_mm", "orientation_deg", "time_s", "n_probes")
@@ -73,7 +75,11 @@ def write_report(run_dir: str | os.PathLike, workers: Workers | None = None) -> 
     figures = results[len(experiments) :]
     _write_text(run / "summary.csv", summary_table(df).to_csv(index=False))
     _write_text(run / "stats.json", json.dumps(stats, indent=2, allow_nan=False) + "\n")
-    md = render_report(df, stats, [p.name for p in figures], _run_info(run))
+    with threadpool_limits(ONE_THREAD):  # its ANOVA: the same bits on any machine
+        study = study_rows(df)
+    if study:
+        _write_text(run / "study.json", json.dumps(study, indent=2, allow_nan=False) + "\n")
+    md = render_report(df, stats, [p.name for p in figures], _run_info(run), study)
     path = run / "report.md"
     _write_text(path, md)
     return path
@@ -113,6 +119,7 @@ def render_report(
     stats: dict[str, Any],
     figures: list[str],
     run_info: dict[str, Any] | None = None,
+    study: list[dict[str, Any]] | None = None,
 ) -> str:
     """The markdown text of the report.
 
@@ -121,9 +128,11 @@ def render_report(
         stats: `all_stats(df)`.
         figures: file names of the figures, relative to the report.
         run_info: the contents of `run.json`, if any.
+        study: `study.study_rows(df)` (default: computed here).
     """
     lines = ["# Results", ""]
     lines += _overview(df, run_info)
+    lines += _study_section(study_rows(df) if study is None else study)
     for exp in experiment_order(df["experiment"]):
         g = df[df["experiment"] == exp]
         stem = figure_stem(exp)
@@ -161,6 +170,29 @@ def _overview(df: pd.DataFrame, run_info: dict[str, Any] | None) -> list[str]:
     out += ["Outcomes of all trials:", ""]
     out += _table(["outcome", *[LABELS.get(c, c) for c in counts.columns], "total"], rows)
     return out
+
+
+def _study_section(rows: list[dict[str, Any]]) -> list[str]:
+    """The study's findings against ours; nothing when no experiment of the study ran."""
+    if not rows:
+        return []
+    out = [
+        "## Against the study",
+        "",
+        "A finding holds where hgjax finds the same direction and the same significance "
+        f"verdict at α = {ALPHA:g} as the study (– where it could not be checked).",
+        "",
+    ]
+    verdict = {True: "yes", False: "no", None: "–"}
+    cells = [
+        [f"`{r['experiment']}`: {r['claim']}", r["study"], r["hgjax"], r["test"], _p(r["p"])]
+        + [verdict[r["holds"]]]
+        for r in rows
+    ]
+    out += _table(["finding", "study", "hgjax", "test", "p", "holds"], cells)
+    held, checked = verdict_counts(rows)
+    unchecked = f"; {len(rows) - checked} could not be checked" if checked < len(rows) else ""
+    return out + [f"{held} of {checked} findings checked hold{unchecked}.", ""]
 
 
 def _experiment_section(

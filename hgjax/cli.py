@@ -51,11 +51,24 @@ def cmd_scene(args) -> int:
     from hgjax.scene import build_scene
     from scenes.objects import summary
 
+    if args.section is not None:  # refuse a bad path before the build, not after it
+        from hgjax.section import check_png_path, write_section
+
+        check_png_path(args.section)
     scene = build_scene(args.object, args.scale)
     info = summary(scene.mesh)
     if args.json:
         print(json.dumps(info))
-        return 0
+    else:
+        _print_summary(scene, info)
+    if args.section is not None:
+        wrote = write_section(args.object, args.section, args.scale)
+        # With --json, stdout stays one JSON object.
+        print(f"wrote {wrote}", file=sys.stderr if args.json else sys.stdout)
+    return 0
+
+
+def _print_summary(scene, info: dict) -> None:
     lo, hi = info["bbox_min"], info["bbox_max"]
     size = " x ".join(f"{(b - a) * 1000:.1f}" for a, b in zip(lo, hi, strict=True))
     print(f"object      {scene.label} (scale {scene.scale:g})")
@@ -66,7 +79,6 @@ def cmd_scene(args) -> int:
     print(f"hull volume {info['hull_volume'] * 1e6:.3f} cm^3 (ratio {ratio:.3f})")
     print(f"bounding box {size} mm")
     print(f"model       {scene.model.nq} hand DoFs, {scene.model.nmesh} mesh, compiled in MuJoCo")
-    return 0
 
 
 def cmd_run(args) -> int:
@@ -141,6 +153,11 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("object", help="sphere | cube | concave_cube | capped_cylinder | a mesh file")
     s.add_argument("--scale", type=_positive, default=1.0, help="size factor (default 1)")
     s.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    s.add_argument(
+        "--section",
+        metavar="FILE.png",
+        help="also draw the object's cross-sections through the rotation axis into this PNG",
+    )
     s.set_defaults(func=cmd_scene)
 
     r = sub.add_parser("run", help="run a sweep into a run directory")

@@ -50,7 +50,7 @@ def figure_jobs(df: pd.DataFrame, out_dir: str | os.PathLike) -> list[tuple]:
 def draw(kind: str, g: pd.DataFrame, exp: str, path: Path) -> Path:
     """Draw and save one figure of `figure_jobs`; returns its path."""
     make = {"success": success_figure, "success_map": success_map_figure, "time": time_figure}
-    return _save(make[kind](g, exp), path)
+    return save(make[kind](g, exp), path)
 
 
 def figure_stem(experiment: str) -> str:
@@ -228,7 +228,7 @@ def _figure(width: float, height: float) -> Figure:
     return fig
 
 
-def _save(fig: Figure, path: Path) -> Path:
+def save(fig: Figure, path: Path) -> Path:
     """Save atomically: a reader never sees a half-written PNG."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:

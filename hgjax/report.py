@@ -18,8 +18,9 @@ from typing import Any
 import pandas as pd
 from threadpoolctl import threadpool_limits
 
+from hgjax import sensitivity
 from hgjax.errors import UserError
-from hgjax.figures import LABELS, draw, figure_jobs, figure_stem
+from hgjax.figures import LABELS, draw, figure_jobs, figure_stem, save
 from hgjax.stats import (
     ALPHA,
     REQUIRED_COLUMNS,
@@ -29,7 +30,7 @@ from hgjax.stats import (
     experiment_stats,
     summary_table,
 )
-from hgjax.study import study_rows, verdict_counts
+from hgjax.study import STUDY_EFFECTS, study_rows, verdict_counts
 from hgjax.workers import ONE_THREAD, Workers
 
 NUMERIC_COLUMNS = ("scale", "step_size_mm", "orientation_deg", "time_s", "n_probes")
@@ -80,9 +81,55 @@ def write_report(run_dir: str | os.PathLike, workers: Workers | None = None) -> 
     if study:
         _write_text(run / "study.json", json.dumps(study, indent=2, allow_nan=False) + "\n")
     md = render_report(df, stats, [p.name for p in figures], _run_info(run), study)
+    md += _sensitivity(run, df)
     path = run / "report.md"
     _write_text(path, md)
     return path
+
+
+def _sensitivity(run: Path, df: pd.DataFrame) -> str:
+    """For a sensitivity sweep (`hgjax.sensitivity`): its table, figure and section."""
+    if sensitivity.BASELINE not in set(df["experiment"]):
+        return ""
+    from hgjax.sweep import parse_sweep
+
+    path = run / "sweep.toml"
+    try:
+        sweep = parse_sweep(path.read_text(), source=str(path), base_dir=run)
+    except (OSError, UserError) as e:
+        print(f"report: no sensitivity section: {e}", file=sys.stderr)
+        return ""
+    if not sensitivity.is_sensitivity_sweep(sweep):
+        return ""
+    table = sensitivity.effects(df, sensitivity.variations(sweep))
+    _write_text(run / "sensitivity.csv", table.to_csv(index=False))
+    base = next(e for e in sweep.experiments if e.id == sensitivity.BASELINE)
+    reference = STUDY_EFFECTS.get(base.objects[0])
+    title = f"{', '.join(body_labels(df[df['experiment'] == base.id]).unique())}"
+    save(sensitivity.figure(table, title, reference), run / "sensitivity.png")
+    rows = [
+        [
+            r.parameter,
+            f"{r.value:g}" + (" (default)" if r.baseline else ""),
+            f"{r.successes_convex}/{r.n_convex}",
+            f"{r.successes_switching}/{r.n_switching}",
+            f"{100 * r.diff:+.0f} [{100 * r.lo:+.0f}, {100 * r.hi:+.0f}]",
+        ]
+        for r in table.itertuples()
+    ]
+    held = int((table["lo"] > 0).sum())
+    lines = [
+        "## Sensitivity",
+        "",
+        f"Each experiment changes one choice of the `{sensitivity.BASELINE}` experiment. The "
+        f"effect is switching minus convex-only success, in points, with its "
+        f"{sensitivity.LEVEL:.0%} interval (Newcombe). It stays above zero in {held} of "
+        f"{len(table)} rows.",
+        "",
+    ]
+    lines += _table(["parameter", "value", "convex-only", "switching", "effect"], rows)
+    lines += ["![sensitivity](sensitivity.png)", ""]
+    return "\n".join(lines)
 
 
 def load_trials(run: Path) -> pd.DataFrame:
@@ -339,6 +386,15 @@ def _tests(st: dict[str, Any]) -> list[str]:
         + (f" ({fis['note']})." if fis["note"] else "."),
         "",
     ]
+    pr = st["paired"]
+    if pr["pairs"]:
+        test = "" if pr["p"] is None else f"; McNemar's exact test p = {_p(pr['p'])}"
+        out += [
+            f"Paired on the same poses ({pr['pairs']} pairs): the controllers ran alike in "
+            f"{pr['alike']}; only switching succeeded in {pr['switching_only']}, only "
+            f"convex-only in {pr['convex_only']}{test}.",
+            "",
+        ]
     out += _anova_lines(
         an, "ANOVA of running time over all trials, a failed one at the time it stopped"
     )

@@ -16,6 +16,7 @@ import pandas as pd
 import statsmodels.formula.api as smf
 from scipy import stats as sps
 from statsmodels.stats.anova import anova_lm
+from statsmodels.stats.contingency_tables import mcnemar
 
 CONTROLLERS = ("convex", "switching")
 CELL_KEYS = ["experiment", "object", "scale", "controller", "step_size_mm", "orientation_deg"]
@@ -269,6 +270,47 @@ def failure_breakdown(df: pd.DataFrame) -> dict[str, Any]:
     return res
 
 
+PAIR_KEYS = ["object", "scale", "step_size_mm", "orientation_deg", "trial"]
+"""What makes two trials of one experiment a pair: the same pose (the sweep draws the
+pose from these and not from the controller)."""
+
+
+def paired_outcomes(df: pd.DataFrame) -> dict[str, Any]:
+    """The two controllers on the same poses: how often they ran alike, and who won.
+
+    Each convex-only trial is paired with the switching trial of the same pose. `alike`
+    counts pairs with the same outcome and probe count (on a surface never believed
+    concave the two controllers are one); `switching_only` and `convex_only` count pairs
+    where just that controller succeeded. McNemar's exact test (statsmodels) asks
+    whether those two differ: a paired test, more powerful here than Fisher's.
+
+    Returns:
+        pairs, alike, switching_only, convex_only, p (None without discordant pairs or
+        without both controllers).
+    """
+    if not set(CONTROLLERS) <= set(df["controller"].astype(str)):
+        return {"pairs": 0, "alike": 0, "switching_only": 0, "convex_only": 0, "p": None}
+    by = {c: df[df["controller"] == c] for c in CONTROLLERS}
+    keys = [k for k in PAIR_KEYS if k in df.columns]
+    pairs = by["convex"].merge(by["switching"], on=keys, suffixes=("_c", "_s"))
+    ok_c, ok_s = pairs["success_c"].astype(bool), pairs["success_s"].astype(bool)
+    alike = (pairs["outcome_c"] == pairs["outcome_s"]) & (
+        pairs["n_probes_c"] == pairs["n_probes_s"]
+    )
+    s_only, c_only = int((ok_s & ~ok_c).sum()), int((ok_c & ~ok_s).sum())
+    p = None
+    if s_only + c_only:
+        table = [[int((ok_c & ok_s).sum()), c_only], [s_only, int((~ok_c & ~ok_s).sum())]]
+        p = float(mcnemar(table, exact=True).pvalue)
+    return {
+        "pairs": int(len(pairs)),
+        "alike": int(alike.sum()),
+        "switching_only": s_only,
+        "convex_only": c_only,
+        "p": p,
+    }
+
+
 def experiment_stats(df: pd.DataFrame) -> dict[str, Any]:
     """All the statistics of one experiment.
 
@@ -278,7 +320,8 @@ def experiment_stats(df: pd.DataFrame) -> dict[str, Any]:
     Returns:
         A JSON-serialisable dict: experiment, n_trials, objects, step_sizes,
         orientations, success (per controller), time_mean (per controller, s), fisher,
-        anova (all trials), anova_successful (successful trials), chi2_step, failures.
+        paired, anova (all trials), anova_successful (successful trials), chi2_step,
+        failures.
     """
     exps = sorted(df["experiment"].astype(str).unique())
     return _clean(
@@ -293,6 +336,7 @@ def experiment_stats(df: pd.DataFrame) -> dict[str, Any]:
                 c: float(df.loc[df["controller"] == c, "time_s"].mean()) for c in controllers_in(df)
             },
             "fisher": fisher_controller(df),
+            "paired": paired_outcomes(df),
             "anova": anova_time(df),
             "anova_successful": anova_time(df, successful_only=True),
             "chi2_step": chi2_steps(df),

@@ -30,6 +30,8 @@ from hgjax.stats import (
     fisher_controller,
 )
 
+STUDY_EFFECTS = {"concave_cube": 0.566 - 0.0867}
+"""The study's switching minus convex-only success per object, where it gives both rates."""
 HIGH = 0.5
 """A success rate read as "high" where the study gives no figure."""
 NAMES = {"convex": "convex-only", "switching": "switching"}

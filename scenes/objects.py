@@ -24,7 +24,7 @@ import trimesh
 from hgjax.errors import UserError
 
 # Bump when any builder's geometry changes, so stale cache entries are never read.
-BUILDER_VERSION = 4
+BUILDER_VERSION = 5
 MESH_SUFFIXES = (".stl", ".obj", ".ply")
 # The object must fit between the fingers and still be big enough to touch (metres).
 MIN_EXTENT = 0.005

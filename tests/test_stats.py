@@ -281,3 +281,22 @@ def test_experiment_stats_is_json_and_all_stats_keys():
     assert json.loads(text)["cube"]["orientations"] == [0.0, 45.0, 90.0]
     assert res["sphere"]["fisher"]["p"] == 1.0
     assert res["sphere"]["success"]["convex"] == {"n": 5, "successes": 5, "rate": 1.0}
+
+
+def test_paired_outcomes_count_pairs_and_match_an_exact_binomial_test():
+    """Pairs by pose: trial k of each controller. Successes: convex trials 0-3 of 10,
+    switching 0-8, so pairs 4-8 only switching, none only convex."""
+    df = pd.concat(
+        [trials([({"controller": "convex"}, 4, 6)]), trials([({"controller": "switching"}, 9, 1)])]
+    )
+    res = stats.paired_outcomes(df)
+    assert (res["pairs"], res["switching_only"], res["convex_only"]) == (10, 5, 0)
+    # Alike: same outcome and probes — the 4 both won and the 1 both lost.
+    assert res["alike"] == 5
+    # McNemar's exact test is the binomial test of the discordant pairs against 1/2.
+    assert res["p"] == pytest.approx(sps.binomtest(0, 5, 0.5).pvalue)
+    assert stats.paired_outcomes(df[df["controller"] == "convex"])["p"] is None
+    same = pd.concat([trials([({"controller": c}, 3, 2)]) for c in ("convex", "switching")])
+    assert stats.paired_outcomes(same) == {
+        "pairs": 5, "alike": 5, "switching_only": 0, "convex_only": 0, "p": None
+    }  # fmt: skip

@@ -25,13 +25,15 @@ hgjax bench --trials 2800 --json "$OUT/bench.json" 2>&1 | tee "$OUT/bench.txt"
 
 echo "== study, cold compile cache"
 rm -rf "$HGJAX_CACHE"
-/usr/bin/time -v python3 -m hgjax.cli run sweeps/paper.toml --out /tmp/paper-cold --no-progress \
-  2>"$OUT/time-cold.txt" | tee "$OUT/study-cold.txt"
-grep -E "Elapsed|Maximum resident" "$OUT/time-cold.txt" || true
+start=$(date +%s.%N)
+python3 -m hgjax.cli run sweeps/paper.toml --out /tmp/paper-cold --no-progress | tee "$OUT/study-cold.txt"
+echo "wall, process start to exit: $(python3 -c "import sys,time; print(round(time.time()-float(sys.argv[1]),1))" $start) s" | tee -a "$OUT/study-cold.txt"
 cp /tmp/paper-cold/report.md "$OUT/report.md"
 cp /tmp/paper-cold/study.json "$OUT/study.json" 2>/dev/null || true
 cp /tmp/paper-cold/run.json "$OUT/run-cold.json"
 
 echo "== study, warm compile cache"
+start=$(date +%s.%N)
 python3 -m hgjax.cli run sweeps/paper.toml --out /tmp/paper-warm --no-progress | tee "$OUT/study-warm.txt"
+echo "wall, process start to exit: $(python3 -c "import sys,time; print(round(time.time()-float(sys.argv[1]),1))" $start) s" | tee -a "$OUT/study-warm.txt"
 cmp /tmp/paper-cold/trials.parquet /tmp/paper-warm/trials.parquet && echo "cold and warm tables identical"

@@ -36,12 +36,13 @@ def test_scaling_runs_each_batch_as_the_runner_would_and_finer_meshes(monkeypatc
     """With the runs faked: the lanes the runner would give each batch, the subdivided
     meshes' triangle counts, and their outcomes' agreement with the mesh's own."""
     calls = []
+    own = len(bench.build_scene("concave_cube").mesh.faces)
 
     def fake_run(rows, device, batch=None, lanes=None, mesh=None):
         faces = None if mesh is None else len(mesh[1])
         calls.append((len(rows), batch, lanes, faces))
         outcome = np.zeros(len(rows), int)
-        if faces is not None and faces > 5000:
+        if faces is not None and faces > own:
             outcome[0] = 1  # the finer meshes end one trial differently
         table = pd.DataFrame({"outcome": outcome, "n_probes": 1}, index=rows["trial_id"])
         return table, 0.5, 1.0, 10.0
@@ -54,10 +55,10 @@ def test_scaling_runs_each_batch_as_the_runner_would_and_finer_meshes(monkeypatc
         (8, 8, default_lanes([device], 8), None),
         (256, 256, default_lanes([device], 256), None),
     ]
-    assert [c[3] for c in calls[2:]] == [4248, 4 * 4248, 16 * 4248]
+    assert [c[3] for c in calls[2:]] == [own, 4 * own, 16 * own]
     assert [r["trials_per_s"] for r in got[:2]] == [16.0, 512.0]
     assert [r["agreement"] for r in got[2:]] == [1.0, 0.75, 0.75]
-    assert "67968" in capsys.readouterr().out
+    assert str(16 * own) in capsys.readouterr().out
 
 
 class _FakeGPU:

@@ -25,9 +25,7 @@ import numpy as np
 import pandas as pd
 import trimesh
 
-from hgjax import geometry, kinematics
-from hgjax.geometry import stack
-from hgjax.runner import (
+from hgjax.host.runner import (
     POOL_MIN_CHUNK,
     Program,
     base_params,
@@ -37,9 +35,11 @@ from hgjax.runner import (
     result_columns,
     trial_inputs,
 )
-from hgjax.scene import build_scene
-from hgjax.sweep import expand, load_sweep
-from hgjax.workers import one_thread
+from hgjax.host.sweep import expand, load_sweep
+from hgjax.host.workers import one_thread
+from hgjax.trial import geometry, kinematics
+from hgjax.trial.geometry import stack
+from scenes.scene import build_scene
 
 PAPER = Path(__file__).resolve().parent.parent / "sweeps" / "paper.toml"
 RAYS_PER_PROBE = 12
@@ -66,7 +66,7 @@ _WORKER = {}
 
 def _serial_init():
     """Build the scene once per worker process, outside the timed part."""
-    from hgjax import serial
+    from hgjax.reference import serial
 
     scene = build_scene("concave_cube")
     _WORKER.update(
@@ -81,7 +81,7 @@ def _worker_init():
 
 
 def _serial_worker(rows: list[dict]) -> list[tuple[int, str, int]]:
-    from hgjax import serial
+    from hgjax.reference import serial
 
     if not _WORKER:
         _serial_init()

@@ -48,11 +48,11 @@ def _positive_int(text: str) -> int:
 
 
 def cmd_scene(args) -> int:
-    from hgjax.scene import build_scene
     from scenes.objects import summary
+    from scenes.scene import build_scene
 
     if args.section is not None:  # refuse a bad path before the build, not after it
-        from hgjax.section import check_png_path, write_section
+        from hgjax.analysis.section import check_png_path, write_section
 
         check_png_path(args.section)
     scene = build_scene(args.object, args.scale)
@@ -82,7 +82,7 @@ def _print_summary(scene, info: dict) -> None:
 
 
 def cmd_run(args) -> int:
-    from hgjax.sweep import load_sweep, plan
+    from hgjax.host.sweep import load_sweep, plan
 
     sweep = load_sweep(args.sweep)
     if args.plan:
@@ -107,12 +107,12 @@ def cmd_run(args) -> int:
         process = (jax.process_index(), jax.process_count())
     else:
         process = (0, 1)
-    from hgjax.workers import report_workers
+    from hgjax.host.workers import report_workers
 
     # First: the workers' imports run beside ours, the compile and the trials.
     reports = not args.no_report and process[0] == 0
     with (report_workers() if reports else None) or contextlib.nullcontext() as workers:
-        from hgjax.runner import run_sweep
+        from hgjax.host.runner import run_sweep
 
         out = run_sweep(
             sweep,
@@ -131,8 +131,8 @@ def cmd_run(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from hgjax.report import write_report
-    from hgjax.workers import report_workers
+    from hgjax.analysis.report import write_report
+    from hgjax.host.workers import report_workers
 
     with report_workers() or contextlib.nullcontext() as workers:
         print(f"wrote {write_report(Path(args.dir), workers)}")

@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 
 from hgjax import bench
-from hgjax.runner import default_lanes
+from hgjax.host.runner import default_lanes
 
 
 def test_the_bench_runs_every_cpu_path_on_the_same_trials(tmp_path, capsys):

@@ -11,8 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from hgjax import controller, reference
-from hgjax.params import ControllerParams
+from hgjax.reference import law
+from hgjax.trial import controller
+from hgjax.trial.params import ControllerParams
 
 PARAMS = ControllerParams()
 EPS_MACH = {np.float64: np.finfo(np.float64).eps, np.float32: np.finfo(np.float32).eps}
@@ -223,22 +224,22 @@ def test_law_matches_reference(k, dtype, data):
 
     x64, n64 = x.astype(float), n.astype(float)
     base_dx, tol_w, tol_e, tol_s = TOL[dtype]
-    ref_wrench = reference.net_wrench(x64, n64)
+    ref_wrench = law.net_wrench(x64, n64)
     assert_tree_close(got["wrench"], ref_wrench, f"net_wrench[{kind}]", atol=tol_w)
     ref_errors = tuple(0.5 * float(v @ v) for v in ref_wrench)
     assert_tree_close(got["errors"], ref_errors, f"errors[{kind}]", rtol=tol_e, atol=tol_e)
 
     f_norm, m_norm = (np.linalg.norm(v) for v in ref_wrench)
     if abs(f_norm - params.tau_f) > 1e-5 and abs(m_norm - params.tau_m) > 1e-6:
-        assert bool(got["done"]) == reference.is_done(x64, n64, params), kind
+        assert bool(got["done"]) == law.is_done(x64, n64, params), kind
 
-    ref_sigma = [reference.curvature_signal(x_prev[i], n_prev[i], x64[i], n64[i]) for i in range(k)]
+    ref_sigma = [law.curvature_signal(x_prev[i], n_prev[i], x64[i], n64[i]) for i in range(k)]
     assert_tree_close(got["sigma"], np.array(ref_sigma), f"sigma[{kind}]", atol=tol_s)
-    ref_belief = [reference.update_belief(belief[i], float(sigma[i]), params) for i in range(k)]
+    ref_belief = [law.update_belief(belief[i], float(sigma[i]), params) for i in range(k)]
     np.testing.assert_array_equal(got["belief"], ref_belief, err_msg=f"update_belief[{kind}]")
 
     dx = np.asarray(got["dx"], float)
-    ref_dx = reference.displacements(x64, n64, concave, params)
+    ref_dx = law.displacements(x64, n64, concave, params)
     tol = _dx_tolerance(x64, n64, concave, params, EPS_MACH[dtype], base_dx * params.step_size)
     for i in range(k):
         if np.isfinite(tol[i]):
@@ -275,9 +276,9 @@ def test_degenerate_inputs_stay_finite_and_match(case, concave, dtype):
     _assert_finite(got, case)
     dx = np.asarray(got["dx"], float)
     if dtype is np.float64:
-        ref = reference.displacements(x, n, concave, PARAMS)
+        ref = law.displacements(x, n, concave, PARAMS)
         assert_tree_close(dx, ref, f"displacements[{case}]", atol=1e-12)
-        assert_tree_close(got["wrench"], reference.net_wrench(x, n), case, atol=1e-15)
+        assert_tree_close(got["wrench"], law.net_wrench(x, n), case, atol=1e-15)
     np.testing.assert_array_equal(got["sigma"], 0.0)
     lengths = np.linalg.norm(dx, axis=-1)
     assert np.all((lengths == 0) | (np.abs(lengths - PARAMS.step_size) < 1e-6)), lengths
@@ -355,12 +356,12 @@ FD = 1e-7  # finite-difference move, m
 
 
 def _e_f(x, n):
-    f_n, _ = reference.net_wrench(x, n)
+    f_n, _ = law.net_wrench(x, n)
     return 0.5 * float(f_n @ f_n)
 
 
 def _e_m(x, n):
-    _, m_n = reference.net_wrench(x, n)
+    _, m_n = law.net_wrench(x, n)
     return 0.5 * float(m_n @ m_n)
 
 
@@ -411,7 +412,7 @@ def test_force_law_by_finite_differences(inside, concave, descends, seed, k):
     dx = np.asarray(DX_BATCH(x, n, np.full((BATCH, k), concave), params))
     checked = 0
     for b in range(BATCH):
-        f_n, _ = reference.net_wrench(x[b], n[b])
+        f_n, _ = law.net_wrench(x[b], n[b])
         alone, together = _force_fd(
             x[b], n[b], dx[b], centre[b, 0], radius[b, 0, 0], inside, params.step_size
         )
@@ -448,7 +449,7 @@ def test_moment_law_on_parallel_planes_by_finite_differences(seed):
             gamma=float(rng.uniform(1.0, 100.0)), step_size=float(rng.uniform(5e-4, 0.01))
         )
         concave = rng.random(2) < 0.5
-        f_n, m_n = reference.net_wrench(x, n)
+        f_n, m_n = law.net_wrench(x, n)
         assert np.linalg.norm(f_n) < 1e-15
         m = np.linalg.norm(m_n)
         if m < 1e-3:

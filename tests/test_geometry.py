@@ -16,7 +16,8 @@ import pytest
 import trimesh
 from mujoco import mjx
 
-from hgjax import geometry, scene
+from hgjax.trial import geometry
+from scenes import scene
 from scenes.objects import OBJECT_NAMES
 
 DTYPES = ("float32", "float64")
@@ -57,7 +58,7 @@ def _mesh(name: str) -> trimesh.Trimesh:
 
 def _pad() -> int:
     """The padded triangle count that holds every built-in object, as the runner pads."""
-    from hgjax.runner import padded
+    from hgjax.host.runner import padded
 
     return padded(max(len(_mesh(name).faces) for name in OBJECT_NAMES))
 

@@ -1,4 +1,4 @@
-"""The per-finger state machine (SPEC §2): JAX against the NumPy `reference.Finger`,
+"""The per-finger state machine (SPEC §2): JAX against the NumPy `law.Finger`,
 step for step, and the transitions one by one."""
 
 from __future__ import annotations
@@ -11,9 +11,10 @@ from conftest import assert_tree_close
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hgjax import machine, reference
-from hgjax.machine import RECOVERY_FACTORS, Event, Fingers, Phase
-from hgjax.params import ControllerParams
+from hgjax.reference import law
+from hgjax.trial import machine
+from hgjax.trial.machine import RECOVERY_FACTORS, Event, Fingers, Phase
+from hgjax.trial.params import ControllerParams
 
 SWITCHING = ControllerParams(switching=True)
 CONVEX_ONLY = ControllerParams(switching=False)
@@ -54,7 +55,7 @@ def _event(touched, sigma=0.0, moved=None) -> Event:
     )
 
 
-def _reference_state(fingers: list[reference.Finger]) -> Fingers:
+def _reference_state(fingers: list[law.Finger]) -> Fingers:
     return Fingers(
         phase=np.array([int(f.phase) for f in fingers], np.int32),
         concave=np.array([f.concave for f in fingers], bool),
@@ -63,7 +64,7 @@ def _reference_state(fingers: list[reference.Finger]) -> Fingers:
     )
 
 
-def _reference_finish(fingers: list[reference.Finger], done: bool, timed_out: bool) -> None:
+def _reference_finish(fingers: list[law.Finger], done: bool, timed_out: bool) -> None:
     """SPEC §1 termination, read independently: a trial-level end moves every finger
     still searching (law phases and RECOVER) to DONE, else to TIMEOUT; ends stay."""
     for f in fingers:
@@ -122,7 +123,7 @@ def _run_both(steps, params, transition=TRANSITION, switching_arg=None):
     Returns the phases seen by the JAX machine, (steps, K).
     """
     fingers = machine.init(K, jnp.float64)
-    refs = [reference.Finger() for _ in range(K)]
+    refs = [law.Finger() for _ in range(K)]
     _assert_state(fingers, _reference_state(refs), "init")
     phases = []
     for t, (dx_law, touched, sigma, end) in enumerate(steps):

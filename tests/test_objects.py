@@ -8,8 +8,8 @@ import pytest
 import trimesh
 
 import scenes.objects as objects
-from hgjax import geometry
 from hgjax.errors import UserError
+from hgjax.trial import geometry
 
 
 @pytest.fixture(autouse=True)

@@ -6,8 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from hgjax.analysis.report import write_report
 from hgjax.errors import UserError
-from hgjax.report import write_report
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 FAILURES = ["timeout_equilibrium", "timeout_cycling", "lost_contact", "unreachable"]
@@ -164,12 +164,12 @@ def test_degenerate_experiment_still_reports(tmp_path):
 def test_workers_write_the_same_files(report_dir, tmp_path):
     """Worker processes (statistics and figures side by side, biggest experiment first)
     write byte for byte what one process writes job after job."""
-    from hgjax.workers import Workers
+    from hgjax.host.workers import Workers
 
     run, _ = report_dir
     for name in ("trials.parquet", "run.json", "sweep.toml"):
         (tmp_path / name).write_bytes((run / name).read_bytes())
-    with Workers(["hgjax.report"], 2) as workers:
+    with Workers(["hgjax.analysis.report"], 2) as workers:
         write_report(tmp_path, workers)
     written = sorted(p.name for p in run.iterdir())
     assert sorted(p.name for p in tmp_path.iterdir()) == written
@@ -207,8 +207,8 @@ def _blas_threads() -> list[int]:
 
 def test_workers_run_one_blas_thread_each():
     """N workers on N cores must not each start N BLAS threads (they thrash)."""
-    from hgjax.workers import Workers
+    from hgjax.host.workers import Workers
 
-    with Workers(["hgjax.report"], 2) as workers:
+    with Workers(["hgjax.analysis.report"], 2) as workers:
         threads = workers.submit(_blas_threads).result()
     assert threads and set(threads) == {1}, threads

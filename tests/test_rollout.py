@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from hgjax import geometry, kinematics, rollout, serial
-from hgjax.params import ControllerParams
-from hgjax.runner import padded
-from hgjax.scene import build_scene
+from hgjax.host.runner import padded
+from hgjax.reference import serial
+from hgjax.trial import geometry, kinematics, rollout
+from hgjax.trial.params import ControllerParams
+from scenes.scene import build_scene
 
 OBJECTS = ("sphere", "cube", "concave_cube", "capped_cylinder")
 PARAMS = ControllerParams()

@@ -13,11 +13,12 @@ import jax
 import pandas as pd
 import pytest
 
-from hgjax import rollout, stats
+from hgjax.analysis import stats
+from hgjax.analysis.report import write_report
 from hgjax.errors import UserError
-from hgjax.report import write_report
-from hgjax.runner import default_lanes, run_sweep
-from hgjax.sweep import parse_sweep
+from hgjax.host.runner import default_lanes, run_sweep
+from hgjax.host.sweep import parse_sweep
+from hgjax.trial import rollout
 
 
 def _sphere_and_concave_cube(name: str, seed: int, trials: int, steps: str, angles: str) -> str:

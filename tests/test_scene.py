@@ -14,8 +14,9 @@ import trimesh
 from conftest import assert_tree_close
 from mujoco import mjx
 
-from hgjax import geometry, kinematics, probe, scene
-from hgjax.params import ControllerParams
+from hgjax.trial import geometry, kinematics, probe
+from hgjax.trial.params import ControllerParams
+from scenes import scene
 
 SCENES = (
     ("sphere", 1.0),

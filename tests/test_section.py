@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from hgjax.analysis.figures import DPI
+from hgjax.analysis.section import FIGSIZE, FILL, KINDS, section, surface_kinds, write_section
 from hgjax.cli import main
-from hgjax.figures import DPI
-from hgjax.section import FIGSIZE, FILL, KINDS, section, surface_kinds, write_section
 from scenes.objects import load_object
 
 CONCAVE, FLAT, CONVEX = -1, 0, 1

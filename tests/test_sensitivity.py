@@ -8,10 +8,10 @@ import pandas as pd
 import pytest
 from scipy import stats as sps
 
-from hgjax import sensitivity
+from hgjax.analysis import sensitivity
+from hgjax.analysis.report import write_report
 from hgjax.errors import UserError
-from hgjax.report import write_report
-from hgjax.sweep import load_sweep, parse_sweep
+from hgjax.host.sweep import load_sweep, parse_sweep
 
 HEAD = "[defaults]\ntrials = 2\nstep_sizes_mm = [2]\norientations_deg = [0]\n"
 

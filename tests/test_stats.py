@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats as sps
 
-from hgjax import stats
+from hgjax.analysis import stats
 
 
 def trials(cells, **defaults):

@@ -7,9 +7,9 @@ import pandas as pd
 import pytest
 from scipy import stats as sps
 
-from hgjax.report import render_report, write_report
-from hgjax.stats import all_stats, chi2_steps
-from hgjax.study import FINDINGS, study_rows
+from hgjax.analysis.report import render_report, write_report
+from hgjax.analysis.stats import all_stats, chi2_steps
+from hgjax.analysis.study import FINDINGS, study_rows
 
 ORIENTATIONS = [0.0, 15.0, 30.0, 45.0, 60.0, 75.0, 90.0]
 

@@ -15,8 +15,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from hgjax.errors import UserError
-from hgjax.params import ControllerParams
-from hgjax.sweep import (
+from hgjax.host.sweep import (
     COLUMNS,
     expand,
     load_sweep,
@@ -24,6 +23,7 @@ from hgjax.sweep import (
     parse_sweep,
     plan,
 )
+from hgjax.trial.params import ControllerParams
 
 SWEEPS = Path(__file__).resolve().parent.parent / "sweeps"
 QUICK = SWEEPS / "quick.toml"

@@ -1,9 +1,9 @@
 """The serial reference: one trial after another in NumPy + MuJoCo C.
 
 What a researcher would write by hand around MuJoCo: the NumPy control law and state
-machine of `hgjax.reference`, `mj_kinematics`/`mj_comPos`/`mj_jac` for the fingers and
+machine of `hgjax.reference.law`, `mj_kinematics`/`mj_comPos`/`mj_jac` for the fingers and
 `mj_ray` (with its `normal` output) against the object's mesh geom. It follows the same
-probe, recovery and time model as `hgjax.rollout`, step for step, so the batched JAX
+probe, recovery and time model as `hgjax.trial.rollout`, step for step, so the batched JAX
 rollout can be checked against it and benchmarked beside it.
 """
 
@@ -15,12 +15,12 @@ import jax
 import mujoco
 import numpy as np
 
-from hgjax import reference
-from hgjax.kinematics import IK_DAMPING, IK_ITERATIONS, PITCH_WEIGHT
-from hgjax.machine import Phase
-from hgjax.params import ControllerParams
-from hgjax.rollout import HISTORY, OUTCOMES, noise_key, seed_words, settled, spread
-from hgjax.scene import (
+from hgjax.reference import law
+from hgjax.trial.kinematics import IK_DAMPING, IK_ITERATIONS, PITCH_WEIGHT
+from hgjax.trial.machine import Phase
+from hgjax.trial.params import ControllerParams
+from hgjax.trial.rollout import HISTORY, OUTCOMES, noise_key, seed_words, settled, spread
+from scenes.scene import (
     APPROACH_STAGES,
     DOFS_PER_FINGER,
     OBJECT_GROUP,
@@ -130,11 +130,11 @@ def _unit(v):
 def _sense(key, n, params: ControllerParams):
     """The rollout's sensing noise, drawn from the same JAX stream (no noise: n itself)."""
     if params.noise_rad == 0.0:
-        return np.array([reference._unit(v, params.eps) for v in n])
+        return np.array([law._unit(v, params.eps) for v in n])
     noise = np.asarray(
         jax.random.normal(key, n.shape, np.float32 if n.dtype == np.float32 else None)
     )
-    return np.array([reference._unit(v, params.eps) for v in n + params.noise_rad * noise])
+    return np.array([law._unit(v, params.eps) for v in n + params.noise_rad * noise])
 
 
 def _elapsed(path, move, params):
@@ -172,7 +172,7 @@ def simulate(
     params: ControllerParams,
     hand: SerialHand | None = None,
 ) -> SerialResult:
-    """One trial, exactly as `hgjax.rollout.simulate` runs it, in NumPy + MuJoCo C."""
+    """One trial, exactly as `hgjax.trial.rollout.simulate` runs it, in NumPy + MuJoCo C."""
     params = params.replace(step_size=float(step_size), switching=bool(switching))
     hand = hand or SerialHand(scene)
     hand.set_pose(np.asarray(quat, float), np.asarray(pos, float))
@@ -183,19 +183,19 @@ def simulate(
     if params.noise_rad:
         key, sub = jax.random.split(noise_key(seed_words(seed)))
     n = _sense(sub, n_true, params)
-    fingers = [reference.Finger() for _ in range(k)]
+    fingers = [law.Finger() for _ in range(k)]
     t = _elapsed(path, [True] * k, params)
     contacts = [x.copy()]
     history = [x.copy()] * HISTORY
     probes = recoveries = 0
     if not (clear and ok.all()):
         status = "unreachable"
-    elif reference.is_done(x, n, params):
+    elif law.is_done(x, n, params):
         status = "done"
     else:
         status = "running"
     while status == "running":
-        dx_law = reference.displacements(x, n, [f.concave for f in fingers], params)
+        dx_law = law.displacements(x, n, [f.concave for f in fingers], params)
         dx = np.array([f.command(dx_law[i]) for i, f in enumerate(fingers)])
         move = np.array([f.phase <= Phase.RECOVER for f in fingers])
         touched = np.zeros(k, bool)
@@ -228,7 +228,7 @@ def simulate(
         n_next = np.where(ok[:, None], sensed, n)
         x_next = np.where(ok[:, None], x_new, x)
         for i, f in enumerate(fingers):
-            sigma = reference.curvature_signal(x[i], n[i], x_next[i], n_next[i])
+            sigma = law.curvature_signal(x[i], n[i], x_next[i], n_next[i])
             if move[i]:
                 f.transition(bool(ok[i]), sigma, dx[i], params)
         recoveries += int(np.sum(move & ~ok))
@@ -238,7 +238,7 @@ def simulate(
         history[(probes - 1) % HISTORY] = x.copy()
         contacts.append(x.copy())
         in_contact = all(f.phase in (Phase.CONVEX, Phase.CONCAVE) for f in fingers)
-        if in_contact and reference.is_done(x, n, params):
+        if in_contact and law.is_done(x, n, params):
             status = "done"
         elif any(f.phase == Phase.TIMEOUT for f in fingers):
             status = "lost_contact"
@@ -246,7 +246,7 @@ def simulate(
             spread_steps = float(spread(np.array(history))) / step_size
             status = "timeout_equilibrium" if settled(spread_steps) else "timeout_cycling"
     assert status in OUTCOMES
-    f_n, m_n = reference.net_wrench(x, n)
+    f_n, m_n = law.net_wrench(x, n)
     return SerialResult(
         status,
         t,

@@ -22,8 +22,8 @@ from matplotlib.figure import Figure
 from statsmodels.stats.proportion import confint_proportions_2indep
 
 from hgjax.errors import UserError
-from hgjax.params import NUMERIC_FIELDS
-from hgjax.sweep import Experiment, Sweep
+from hgjax.host.sweep import Experiment, Sweep
+from hgjax.trial.params import NUMERIC_FIELDS
 from scenes.objects import builder_parameters, parse_builtin
 
 BASELINE = "baseline"

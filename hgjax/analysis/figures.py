@@ -18,7 +18,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 from statsmodels.stats.proportion import proportion_confint
 
-from hgjax.stats import body_labels, controllers_in, has_orientation
+from hgjax.analysis.stats import body_labels, controllers_in, has_orientation
 
 DPI = 120
 # Okabe–Ito: orange and blue stay distinct under every common colour-vision deficiency.

@@ -16,9 +16,9 @@ import mujoco
 import numpy as np
 import trimesh
 
-from hgjax.geometry import Triangles, triangles_from_mesh
+from hgjax.trial.geometry import Triangles, triangles_from_mesh
 
-HAND_XML = Path(__file__).resolve().parent.parent / "scenes" / "hand.xml"
+HAND_XML = Path(__file__).resolve().parent / "hand.xml"
 
 FINGERS = ("r", "l")
 """Finger prefixes in the order of every (k, ...) array: right (x > 0), left (x < 0)."""

@@ -14,14 +14,14 @@ centroid `c`) toward zero:
 Every function here works on one trial (no batch axis) in float32 or float64; batch
 with `jax.vmap`. Nothing divides by a norm that can vanish, so degenerate input
 (coincident contacts, zero net force, zero moment, opposed normals, normals that are
-not quite unit) stays finite. `hgjax.reference` is the same law in plain NumPy.
+not quite unit) stays finite. `hgjax.reference.law` is the same law in plain NumPy.
 """
 
 from __future__ import annotations
 
 import jax.numpy as jnp
 
-from hgjax.params import ControllerParams
+from hgjax.trial.params import ControllerParams
 
 
 def _safe_unit(v: jnp.ndarray, eps: float) -> tuple[jnp.ndarray, jnp.ndarray]:

@@ -19,9 +19,9 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, PathPatch
 from matplotlib.path import Path as MplPath
 
+from hgjax.analysis.figures import DPI, save
 from hgjax.errors import UserError
-from hgjax.figures import DPI, save
-from hgjax.scene import OPEN_TIP
+from scenes.scene import OPEN_TIP
 
 # Okabe–Ito, distinct under every common colour-vision deficiency; index = kind + 1.
 KINDS = {"concave": "#0072B2", "flat": "#009E73", "convex": "#E69F00"}

@@ -23,8 +23,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from hgjax import controller
-from hgjax.params import ControllerParams
+from hgjax.trial import controller
+from hgjax.trial.params import ControllerParams
 
 
 class Phase(enum.IntEnum):

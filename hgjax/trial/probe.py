@@ -18,11 +18,11 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from hgjax import geometry, kinematics
-from hgjax.geometry import Triangles
-from hgjax.kinematics import PITCH_WEIGHT, Hand
-from hgjax.params import ControllerParams
-from hgjax.scene import APPROACH_STAGES, DOFS_PER_FINGER, open_points, open_pose
+from hgjax.trial import geometry, kinematics
+from hgjax.trial.geometry import Triangles
+from hgjax.trial.kinematics import PITCH_WEIGHT, Hand
+from hgjax.trial.params import ControllerParams
+from scenes.scene import APPROACH_STAGES, DOFS_PER_FINGER, open_points, open_pose
 
 
 class Pose(NamedTuple):

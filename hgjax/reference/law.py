@@ -1,16 +1,16 @@
 """The control law and state machine again, in plain loop-based NumPy.
 
-Written straight from SPEC §1–§2, sharing no code with `hgjax.controller` or
-`hgjax.machine`, so that the tests compare two independent readings of the
-equations. The serial CPU baseline (`hgjax.serial`) runs on it.
+Written straight from SPEC §1–§2, sharing no code with `hgjax.trial.controller` or
+`hgjax.trial.machine`, so that the tests compare two independent readings of the
+equations. The serial CPU baseline (`hgjax.reference.serial`) runs on it.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from hgjax.machine import RECOVERY_FACTORS, Phase
-from hgjax.params import ControllerParams
+from hgjax.trial.machine import RECOVERY_FACTORS, Phase
+from hgjax.trial.params import ControllerParams
 
 
 def _norm(v) -> float:

@@ -71,7 +71,7 @@ def report_workers() -> Workers | None:
     """`Workers` for `report.write_report`, as many as the cores; None (the report is
     written job after job, in the caller) on a machine of fewer than `REPORT_MIN_CORES`."""
     cores = os.cpu_count() or 1
-    return Workers(["hgjax.report"], cores) if cores >= REPORT_MIN_CORES else None
+    return Workers(["hgjax.analysis.report"], cores) if cores >= REPORT_MIN_CORES else None
 
 
 def one_thread() -> None:

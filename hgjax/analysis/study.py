@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats as sps
 
-from hgjax.stats import (
+from hgjax.analysis.stats import (
     ALPHA,
     _clean,
     anova_time,

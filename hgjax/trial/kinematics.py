@@ -20,7 +20,7 @@ import jax.numpy as jnp
 with contextlib.redirect_stdout(io.StringIO()):  # MJX prints a line per missing optional backend
     from mujoco import mjx
 
-from hgjax import scene
+from scenes import scene
 
 IK_ITERATIONS = 8
 PITCH_WEIGHT = 0.02

@@ -1,0 +1,506 @@
+"""The results report of a run directory: summary.csv, stats.json, study.json, figures,
+report.md.
+
+`write_report(run_dir)` reads `trials.parquet` and writes next to it. Every file is
+written atomically (a temporary file, then `os.replace`), so a reader or a crashed run
+never leaves half a report.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+from threadpoolctl import threadpool_limits
+
+from hgjax.analysis import sensitivity
+from hgjax.analysis.figures import LABELS, draw, figure_jobs, figure_stem, save
+from hgjax.analysis.stats import (
+    ALPHA,
+    REQUIRED_COLUMNS,
+    body_labels,
+    by_experiment,
+    experiment_order,
+    experiment_stats,
+    summary_table,
+)
+from hgjax.analysis.study import STUDY_EFFECTS, study_rows, verdict_counts
+from hgjax.errors import UserError
+from hgjax.host.workers import ONE_THREAD, Workers
+
+NUMERIC_COLUMNS = ("scale", "step_size_mm", "orientation_deg", "time_s", "n_probes")
+
+
+def write_report(run_dir: str | os.PathLike, workers: Workers | None = None) -> Path:
+    """Write the statistics, figures and markdown report of a run.
+
+    Args:
+        run_dir: a run directory holding `trials.parquet` (and optionally `run.json`
+            with keys `wall_s`, `device`).
+        workers: processes to compute the statistics and draw the figures in, side by
+            side (`workers.report_workers`; default: one after another, here). The
+            statistics use one BLAS thread either way, so the files are the same bytes
+            whatever the machine's cores (threaded BLAS changes the last digits).
+
+    Returns:
+        The path of `report.md`.
+
+    Raises:
+        UserError: the directory or `trials.parquet` is missing, unreadable, empty, or
+            lacks a required column.
+    """
+    run = Path(run_dir)
+    df = load_trials(run)
+    experiments = by_experiment(df)
+    # Each job: (its experiment, function, arguments...).
+    jobs = [(e, experiment_stats, g) for e, g in experiments.items()]
+    jobs += [(job[2], draw, *job) for job in figure_jobs(df, run)]
+    results = None
+    if workers is not None:
+        # The jobs of the biggest experiments first, so that the last to start is short.
+        order = sorted(range(len(jobs)), key=lambda i: -len(experiments[jobs[i][0]]))
+        try:
+            futures = {i: workers.submit(*jobs[i][1:]) for i in order}
+            results = [futures[i].result() for i in range(len(jobs))]
+        except BrokenProcessPool:
+            print("report: its worker processes died; writing it here instead", file=sys.stderr)
+    if results is None:
+        with threadpool_limits(ONE_THREAD):  # as in a worker: the same bits either way
+            results = [fn(*args) for _, fn, *args in jobs]
+    stats = dict(zip(experiments, results[: len(experiments)], strict=True))
+    figures = results[len(experiments) :]
+    _write_text(run / "summary.csv", summary_table(df).to_csv(index=False))
+    _write_text(run / "stats.json", json.dumps(stats, indent=2, allow_nan=False) + "\n")
+    with threadpool_limits(ONE_THREAD):  # its ANOVA: the same bits on any machine
+        study = study_rows(df)
+    if study:
+        _write_text(run / "study.json", json.dumps(study, indent=2, allow_nan=False) + "\n")
+    md = render_report(df, stats, [p.name for p in figures], _run_info(run), study)
+    md += _sensitivity(run, df)
+    path = run / "report.md"
+    _write_text(path, md)
+    return path
+
+
+def _sensitivity(run: Path, df: pd.DataFrame) -> str:
+    """For a sensitivity sweep (`hgjax.analysis.sensitivity`): its table, figure and section."""
+    if sensitivity.BASELINE not in set(df["experiment"]):
+        return ""
+    from hgjax.host.sweep import parse_sweep
+
+    path = run / "sweep.toml"
+    try:
+        sweep = parse_sweep(path.read_text(), source=str(path), base_dir=run)
+    except (OSError, UserError) as e:
+        print(f"report: no sensitivity section: {e}", file=sys.stderr)
+        return ""
+    if not sensitivity.is_sensitivity_sweep(sweep):
+        return ""
+    table = sensitivity.effects(df, sensitivity.variations(sweep))
+    _write_text(run / "sensitivity.csv", table.to_csv(index=False))
+    base = next(e for e in sweep.experiments if e.id == sensitivity.BASELINE)
+    reference = STUDY_EFFECTS.get(base.objects[0])
+    title = f"{', '.join(body_labels(df[df['experiment'] == base.id]).unique())}"
+    save(sensitivity.figure(table, title, reference), run / "sensitivity.png")
+    rows = [
+        [
+            r.parameter,
+            f"{r.value:g}" + (" (default)" if r.baseline else ""),
+            f"{r.successes_convex}/{r.n_convex}",
+            f"{r.successes_switching}/{r.n_switching}",
+            f"{100 * r.diff:+.0f} [{100 * r.lo:+.0f}, {100 * r.hi:+.0f}]",
+        ]
+        for r in table.itertuples()
+    ]
+    held = int((table["lo"] > 0).sum())
+    lines = [
+        "## Sensitivity",
+        "",
+        f"Each experiment changes one choice of the `{sensitivity.BASELINE}` experiment. The "
+        f"effect is switching minus convex-only success, in points, with its "
+        f"{sensitivity.LEVEL:.0%} interval (Newcombe). It stays above zero in {held} of "
+        f"{len(table)} rows.",
+        "",
+    ]
+    lines += _table(["parameter", "value", "convex-only", "switching", "effect"], rows)
+    lines += ["![sensitivity](sensitivity.png)", ""]
+    return "\n".join(lines)
+
+
+def load_trials(run: Path) -> pd.DataFrame:
+    """Read and check `trials.parquet`; every problem is one UserError line."""
+    if not run.is_dir():
+        raise UserError(f"{run}: no such run directory")
+    path = run / "trials.parquet"
+    if not path.is_file():
+        raise UserError(f"{path}: missing (is {run} a run directory?)")
+    try:
+        df = pd.read_parquet(path)
+    except Exception as e:  # pyarrow raises several types for a corrupt file
+        raise UserError(f"{path}: cannot read as parquet ({type(e).__name__})") from e
+    missing = [c for c in REQUIRED_COLUMNS if c not in df.columns]
+    if missing:
+        raise UserError(f"{path}: missing column(s) {', '.join(missing)}")
+    if df.empty:
+        raise UserError(f"{path}: no trials")
+    for c in NUMERIC_COLUMNS:
+        try:
+            df[c] = pd.to_numeric(df[c]).astype(float)
+        except (TypeError, ValueError) as e:
+            raise UserError(f"{path}: column {c} is not numeric") from e
+    if df["success"].isna().any():
+        raise UserError(f"{path}: column success has missing values")
+    df["success"] = df["success"].astype(bool)
+    for c in ("experiment", "object", "controller", "outcome"):
+        df[c] = df[c].astype(str)
+    return df
+
+
+def render_report(
+    df: pd.DataFrame,
+    stats: dict[str, Any],
+    figures: list[str],
+    run_info: dict[str, Any] | None = None,
+    study: list[dict[str, Any]] | None = None,
+) -> str:
+    """The markdown text of the report.
+
+    Args:
+        df: trials, as checked by `load_trials`.
+        stats: `all_stats(df)`.
+        figures: file names of the figures, relative to the report.
+        run_info: the contents of `run.json`, if any.
+        study: `study.study_rows(df)` (default: computed here).
+    """
+    lines = ["# Results", ""]
+    lines += _overview(df, run_info)
+    lines += _study_section(study_rows(df) if study is None else study)
+    for exp in experiment_order(df["experiment"]):
+        g = df[df["experiment"] == exp]
+        stem = figure_stem(exp)
+        names = {f"{stem}_{kind}.png" for kind in ("success", "success_map", "time")}
+        figs = [f for f in figures if f in names]
+        lines += _experiment_section(str(exp), g, stats[str(exp)], figs)
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def _overview(df: pd.DataFrame, run_info: dict[str, Any] | None) -> list[str]:
+    n = len(df)
+    out = ["## Overview", ""]
+    if run_info and "wall_s" in run_info:
+        device = f" on {run_info['device']}" if run_info.get("device") else ""
+        out += [f"Run: {n} trials, wall time {float(run_info['wall_s']):.1f} s{device}.", ""]
+    exps = experiment_order(df["experiment"])
+    out += [
+        f"{n} trials in {len(exps)} experiment(s): {', '.join(exps)}; "
+        f"{int(df['success'].sum())} succeeded ({_pct(df['success'].mean())}).",
+        "",
+    ]
+    rows = []
+    for exp in exps:
+        g = df[df["experiment"] == exp]
+        rates = [
+            f"{_pct(g.loc[g['controller'] == c, 'success'].mean())}"
+            for c in ("convex", "switching")
+        ]
+        rows.append([exp, ", ".join(sorted(body_labels(g).unique())), str(len(g)), *rates])
+    out += _table(
+        ["experiment", "objects", "trials", "convex-only success", "switching success"], rows
+    )
+    counts = pd.crosstab(df["outcome"], df["controller"])
+    rows = [[o, *(str(int(v)) for v in r), str(int(r.sum()))] for o, r in counts.iterrows()]
+    out += ["Outcomes of all trials:", ""]
+    out += _table(["outcome", *[LABELS.get(c, c) for c in counts.columns], "total"], rows)
+    return out
+
+
+def _study_section(rows: list[dict[str, Any]]) -> list[str]:
+    """The study's findings against ours; nothing when no experiment of the study ran."""
+    if not rows:
+        return []
+    out = [
+        "## Against the study",
+        "",
+        "A finding holds where hgjax finds the same direction and the same significance "
+        f"verdict at α = {ALPHA:g} as the study (– where it could not be checked).",
+        "",
+    ]
+    verdict = {True: "yes", False: "no", None: "–"}
+    cells = [
+        [f"`{r['experiment']}`: {r['claim']}", r["study"], r["hgjax"], r["test"], _p(r["p"])]
+        + [verdict[r["holds"]]]
+        for r in rows
+    ]
+    out += _table(["finding", "study", "hgjax", "test", "p", "holds"], cells)
+    held, checked = verdict_counts(rows)
+    unchecked = f"; {len(rows) - checked} could not be checked" if checked < len(rows) else ""
+    return out + [f"{held} of {checked} findings checked hold{unchecked}.", ""]
+
+
+def _experiment_section(
+    exp: str, g: pd.DataFrame, st: dict[str, Any], figs: list[str]
+) -> list[str]:
+    out = [f"## Experiment `{exp}`", ""]
+    out += [
+        f"Objects: {', '.join(st['objects'])}. {st['n_trials']} trials; step sizes "
+        f"{', '.join(f'{s:g}' for s in st['step_sizes'])} mm"
+        + (
+            f"; orientations {', '.join(f'{o:g}' for o in st['orientations'])}°."
+            if len(st["orientations"]) > 1
+            else "."
+        ),
+        "",
+    ]
+    out += ["### Findings", ""] + [f"- {s}" for s in findings(st)] + [""]
+    out += ["### Success", ""]
+    out += _table(
+        ["controller", "trials", "successes", "success rate"],
+        [
+            [LABELS.get(c, c), str(v["n"]), str(v["successes"]), _pct(v["rate"])]
+            for c, v in st["success"].items()
+        ],
+    )
+    out += _step_table(g)
+    if len(st["orientations"]) > 1:
+        out += _orientation_tables(g)
+    out += ["### Tests", ""] + _tests(st)
+    out += ["### Failures", ""] + _failures(st["failures"])
+    if figs:
+        out += ["### Figures", ""]
+        out += [
+            f"![{exp}: {f.removeprefix(figure_stem(exp) + '_')[:-4]}]({f})" + "\n" for f in figs
+        ]
+    return out
+
+
+def findings(st: dict[str, Any]) -> list[str]:
+    """Plain-language statements generated from one experiment's statistics."""
+    out = []
+    succ, fis = st["success"], st["fisher"]
+    if "convex" in succ and "switching" in succ:
+        s, c = succ["switching"], succ["convex"]
+        head = (
+            f"The switching controller succeeded in {_pct(s['rate'])} of trials "
+            f"({s['successes']}/{s['n']}) vs {_pct(c['rate'])} for convex-only "
+            f"({c['successes']}/{c['n']})"
+        )
+        if not fis["tested"]:
+            out.append(f"{head}; no Fisher test ({fis['note']}).")
+        elif fis["p"] < ALPHA:
+            odds = f", odds ratio {fis['odds_ratio']:.3g}" if fis["odds_ratio"] else ""
+            out.append(f"{head}: a significant difference (Fisher p = {_p(fis['p'])}{odds}).")
+        else:
+            out.append(f"{head}: no significant difference (Fisher p = {_p(fis['p'])}).")
+    else:
+        ran = ", ".join(LABELS.get(c, c) for c in succ)
+        out.append(f"Only {ran} ran here: no comparison of controllers (no Fisher test).")
+    for c, r in st["chi2_step"].items():
+        name = LABELS.get(c, c)
+        if r["p"] is None:
+            out.append(f"For {name}, success across step sizes was not tested ({r['note']}).")
+            continue
+        test = f"χ² = {r['statistic']:.3g}, df = {r['dof']}, p = {_p(r['p'])}"
+        rates = [ok / (ok + bad) for ok, bad in r["table"]]
+        best, worst = (
+            max(range(len(rates)), key=rates.__getitem__),
+            min(range(len(rates)), key=rates.__getitem__),
+        )
+        span = (
+            f"highest {_pct(rates[best])} at {r['step_sizes'][best]:g} mm, "
+            f"lowest {_pct(rates[worst])} at {r['step_sizes'][worst]:g} mm"
+        )
+        if r["p"] < ALPHA:
+            out.append(f"Success of {name} depended on step size ({test}), {span}.")
+        else:
+            out.append(
+                f"Success of {name} showed no significant difference across step "
+                f"sizes ({test}; {span})."
+            )
+    means = ", ".join(f"{v:.0f} s for {LABELS.get(c, c)}" for c, v in st["time_mean"].items())
+    out.append(f"{_anova_finding(st['anova'], 'Running time')} Mean running time: {means}.")
+    out.append(_anova_finding(st["anova_successful"], "Among successful trials, running time"))
+    fail = st["failures"]
+    if fail["n_failures"]:
+        out.append(
+            f"Of {fail['n_failures']} failures, {_pct(fail['equilibrium_share'])} were "
+            f"equilibria above threshold (timeout_equilibrium); {fail['unreachable']} "
+            "trial(s) were unreachable."
+        )
+    else:
+        out.append("No trial failed.")
+    return out
+
+
+def _step_table(g: pd.DataFrame) -> list[str]:
+    """Success per step size, one column per controller (× object)."""
+    g = g.assign(body=body_labels(g))
+    bodies = sorted(g["body"].unique())
+    ctrls = [c for c in ("convex", "switching") if c in set(g["controller"])]
+    cols = [(b, c) for b in bodies for c in ctrls]
+    head = [LABELS.get(c, c) + (f" — {b}" if len(bodies) > 1 else "") for b, c in cols]
+    rows = []
+    for step, sg in g.groupby("step_size_mm", sort=True):
+        cells = []
+        for b, c in cols:
+            s = sg.loc[(sg["body"] == b) & (sg["controller"] == c), "success"]
+            cells.append(f"{_pct(s.mean())} ({int(s.sum())}/{s.size})" if s.size else "–")
+        rows.append([f"{step:g}", *cells])
+    return ["Success per step size:", ""] + _table(["step size (mm)", *head], rows)
+
+
+def _orientation_tables(g: pd.DataFrame) -> list[str]:
+    """Success per orientation × step size, 'convex-only / switching' in each cell."""
+    g = g.assign(body=body_labels(g))
+    steps = sorted(g["step_size_mm"].unique())
+    out = []
+    for body, bg in g.groupby("body", sort=True):
+        rate = bg.groupby(["orientation_deg", "step_size_mm", "controller"])["success"].mean()
+        rows = []
+        for o in sorted(bg["orientation_deg"].dropna().unique()):
+            cells = []
+            for s in steps:
+                vals = [rate.get((o, s, c)) for c in ("convex", "switching")]
+                cells.append(" / ".join("–" if v is None else f"{100 * v:.0f}" for v in vals))
+            rows.append([f"{o:g}", *cells])
+        out += [
+            f"Success (%) of {body} per orientation (rows, °) and step size (columns, mm), "
+            "as convex-only / switching:",
+            "",
+        ]
+        out += _table(["orientation (°)", *[f"{s:g}" for s in steps]], rows)
+    return out
+
+
+def _tests(st: dict[str, Any]) -> list[str]:
+    fis, an = st["fisher"], st["anova"]
+    (a, b), (c, d) = fis["table"]
+    odds = "–" if fis["odds_ratio"] is None else f"{fis['odds_ratio']:.3g}"
+    out = [
+        f"Fisher's exact test, controller × success (switching {a}/{a + b}, convex-only "
+        f"{c}/{c + d}): odds ratio {odds}, p = {_p(fis['p'])}"
+        + (f" ({fis['note']})." if fis["note"] else "."),
+        "",
+    ]
+    pr = st["paired"]
+    if pr["pairs"]:
+        test = "" if pr["p"] is None else f"; McNemar's exact test p = {_p(pr['p'])}"
+        out += [
+            f"Paired on the same poses ({pr['pairs']} pairs): the controllers ran alike in "
+            f"{pr['alike']}; only switching succeeded in {pr['switching_only']}, only "
+            f"convex-only in {pr['convex_only']}{test}.",
+            "",
+        ]
+    out += _anova_lines(
+        an, "ANOVA of running time over all trials, a failed one at the time it stopped"
+    )
+    out += _anova_lines(st["anova_successful"], "ANOVA of running time, successful trials only")
+    rows = [
+        [
+            LABELS.get(c, c),
+            _f(r["statistic"]),
+            "–" if r["dof"] is None else str(r["dof"]),
+            _p(r["p"]),
+            r["note"] or "",
+        ]
+        for c, r in st["chi2_step"].items()
+    ]
+    out += ["Chi-squared test of success across step sizes, per controller:", ""]
+    out += _table(["controller", "χ²", "df", "p", "note"], rows)
+    return out
+
+
+def _anova_finding(an: dict[str, Any], subject: str) -> str:
+    """One sentence: which ANOVA terms are significant, and which are not."""
+    if an["error"]:
+        return f"{subject}: no ANOVA ({an['error']})."
+    terms = an["terms"]
+    sig = [t for t, v in terms.items() if v["p"] is not None and v["p"] < ALPHA]
+    if not sig:
+        return f"{subject} showed no significant effect of any factor."
+    parts = [f"{_term(t)} (F = {_f(terms[t]['F'])}, p = {_p(terms[t]['p'])})" for t in sig]
+    ns = [_term(t) for t in terms if t not in sig]
+    rest = f"; no significant effect of {', '.join(ns)}" if ns else ""
+    return f"{subject} differed significantly with {'; '.join(parts)}{rest}."
+
+
+def _anova_lines(an: dict[str, Any], title: str) -> list[str]:
+    if an["error"]:
+        return [f"{title}: not computed ({an['error']}).", ""]
+    head = (
+        f"{title} (type II, `{an['formula']}`, n = {an['n']}, "
+        f"residual df = {an['residual']['df']:g}):"
+    )
+    rows = [[t, f"{v['df']:g}", _f(v["F"]), _p(v["p"])] for t, v in an["terms"].items()]
+    return [head, ""] + _table(["term", "df", "F", "p"], rows)
+
+
+def _failures(fail: dict[str, Any]) -> list[str]:
+    by_c = fail["by_controller"]
+    outcomes = sorted(fail["by_outcome"])
+    if not outcomes:
+        return ["No failures.", ""]
+    rows = [
+        [o, *(str(v["by_outcome"].get(o, 0)) for v in by_c.values()), str(fail["by_outcome"][o])]
+        for o in outcomes
+    ]
+    rows.append(
+        [
+            "share timeout_equilibrium",
+            *(_pct(v["equilibrium_share"]) for v in by_c.values()),
+            _pct(fail["equilibrium_share"]),
+        ]
+    )
+    out = _table(["failure outcome", *(LABELS.get(c, c) for c in by_c), "total"], rows)
+    return out + [f"Unreachable trials: {fail['unreachable']}.", ""]
+
+
+def _table(head: list[str], rows: list[list[str]]) -> list[str]:
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    out += ["| " + " | ".join(str(x) for x in r) + " |" for r in rows]
+    return out + [""]
+
+
+def _pct(x: float | None) -> str:
+    return "–" if x is None or pd.isna(x) else f"{100 * x:.0f}%"
+
+
+def _p(p: float | None) -> str:
+    """p-values: three significant digits, scientific (1.2e-9) below 0.001."""
+    if p is None:
+        return "–"
+    if p >= 0.001:
+        return f"{p:.3g}"
+    mantissa, exponent = f"{p:.1e}".split("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
+def _term(term: str) -> str:
+    """ANOVA term in words: 'controller:step_size' -> 'controller × step size'."""
+    return term.replace("_", " ").replace(":", " × ")
+
+
+def _f(x: float | None) -> str:
+    return "–" if x is None else f"{x:.3g}"
+
+
+def _run_info(run: Path) -> dict[str, Any] | None:
+    """`run.json`, if present and readable; it is optional, so a bad one is skipped."""
+    try:
+        info = json.loads((run / "run.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return info if isinstance(info, dict) else None
+
+
+def _write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)

@@ -13,7 +13,7 @@ Usage: python bench/decomposition.py [OBJECT ...]  (default: concave_cube capped
 Measured on the 2-core CPU (CoACD 1.0.14, 3,000 samples; "concave" = the samples whose
 discrete mean curvature at 3 mm is negative):
 
-| object | threshold | pieces | time (s) | surface error mean / p95 (mm) | normal error mean / p95 (°): all; concave |
+| object | threshold | pieces | time (s) | surface error (mm) | normal error (°): all; concave |
 |---|---|---|---|---|---|
 | concave_cube | 0.2 | 12 | 7.5 | 2.87 / 4.99 | 21.5 / 47.7; 25.4 / 126.9 |
 | concave_cube | 0.1 | 54 | 23.9 | 0.85 / 2.22 | 9.3 / 20.7; 10.6 / 18.7 |
@@ -24,9 +24,10 @@ discrete mean curvature at 3 mm is negative):
 | capped_cylinder | 0.05 | 12 | 52.5 | 0.41 / 0.97 | 1.9 / 8.7; 6.3 / 11.7 |
 | capped_cylinder | 0.03 | 16 | 76.7 | 0.38 / 0.80 | 1.6 / 7.0; 5.2 / 8.4 |
 
-The done test's |f_n| < 0.1 allows about 6° of misalignment; only the finest pieces bring
-the concave regions' normal error near that, and a ray against a piece is the worst case
-(a rounded fingertip touching an edge between pieces gets a blend of their normals).
+Errors are mean / 95th percentile. The done test's |f_n| < 0.1 allows about 6° of
+misalignment; only the finest pieces bring the concave regions' normal error near that,
+and a ray against a piece is the worst case (a rounded fingertip touching an edge
+between pieces gets a blend of their normals).
 """
 
 import sys
@@ -66,7 +67,9 @@ def concave_samples(mesh, points, faces):
 
 def main(names):
     coacd.set_log_level("error")
-    print("| object | threshold | pieces | time (s) | surface error mean / p95 (mm) | normal error mean / p95 (°), all | concave samples |")
+    head = ["object", "threshold", "pieces", "time (s)", "surface error mean / p95 (mm)",
+            "normal error mean / p95 (°): all; concave", "concave samples"]  # fmt: skip
+    print("| " + " | ".join(head) + " |")
     print("|---|---|---|---|---|---|---|")
     for name in names:
         mesh = load_object(name)
@@ -90,12 +93,16 @@ def main(names):
             dist[r], face[r] = d[k], tri[k]
             hit = face >= 0
             surf_err = np.abs(dist[hit] - 0.005) * 1000
-            cosang = np.clip(np.einsum("ij,ij->i", union.face_normals[face[hit]], normals[hit]), -1, 1)
-            ang = np.degrees(np.arccos(cosang))
+            cos = np.einsum("ij,ij->i", union.face_normals[face[hit]], normals[hit])
+            ang = np.degrees(np.arccos(np.clip(cos, -1, 1)))
             cc = concave[hit]
+
+            def pct(a):
+                return f"{a.mean():.2f} / {np.percentile(a, 95):.2f}"
+
             print(
-                f"| {name} | {th} | {len(parts)} | {dt:.1f} | {surf_err.mean():.2f} / {np.percentile(surf_err, 95):.2f} | "
-                f"{ang.mean():.1f} / {np.percentile(ang, 95):.1f}, concave {ang[cc].mean():.1f} / {np.percentile(ang[cc], 95):.1f} | {cc.mean():.0%} |",
+                f"| {name} | {th} | {len(parts)} | {dt:.1f} | {pct(surf_err)} | "
+                f"{pct(ang)}; {pct(ang[cc])} | {cc.mean():.0%} |",
                 flush=True,
             )
 

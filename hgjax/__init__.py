@@ -21,6 +21,7 @@ _EXPORTS = {
     "run_sweep": "hgjax.host.runner",
     "write_report": "hgjax.analysis.report",
     "UserError": "hgjax.errors",
+    "Outcome": "hgjax.names",
 }
 
 

@@ -5,7 +5,6 @@ leaves this module is watertight, one body, and wound with outward normals; anyt
 is refused with a one-line `UserError`.
 """
 
-import contextlib
 import difflib
 import hashlib
 import inspect
@@ -13,7 +12,6 @@ import json
 import math
 import os
 import re
-import tempfile
 import warnings
 import zipfile
 from pathlib import Path
@@ -22,6 +20,7 @@ import numpy as np
 import trimesh
 
 from hgjax.errors import UserError
+from hgjax.files import atomic_write, cache_dir
 
 # Bump when any builder's geometry changes, so stale cache entries are never read.
 BUILDER_VERSION = 5
@@ -328,15 +327,10 @@ def _check_size(mesh: trimesh.Trimesh, where: str) -> None:
 # --------------------------------------------------------------------------- cache
 
 
-def _cache_dir() -> Path:
-    """Cache directory: `$HGJAX_CACHE`, else `~/.cache/hgjax`."""
-    return Path(os.environ.get("HGJAX_CACHE") or Path.home() / ".cache" / "hgjax")
-
-
 def _cache_path(source: str, scale: float) -> Path:
     """Cache file for one (source, scale, builder version); `source` pins the geometry."""
     key = json.dumps([source, repr(scale), BUILDER_VERSION])
-    return _cache_dir() / f"mesh-{hashlib.sha256(key.encode()).hexdigest()}.npz"
+    return cache_dir() / f"mesh-{hashlib.sha256(key.encode()).hexdigest()}.npz"
 
 
 def _from_arrays(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:
@@ -358,18 +352,15 @@ def _read_cache(path: Path) -> trimesh.Trimesh | None:
 
 
 def _write_cache(path: Path, mesh: trimesh.Trimesh) -> None:
-    """Write `mesh` atomically (tmp file + rename) so readers never see half a file."""
+    """Write `mesh` atomically, so readers never see half a file."""
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as f:
+            np.savez(f, vertices=mesh.vertices, faces=mesh.faces)
+
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, vertices=mesh.vertices, faces=mesh.faces)
-            os.replace(tmp, path)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-            raise
+        atomic_write(path, write)
     except OSError as exc:
         # The cache only saves time; a read-only home must not stop a run.
         warnings.warn(f"hgjax: cannot write mesh cache {path}: {exc}", stacklevel=3)

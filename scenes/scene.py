@@ -16,7 +16,8 @@ import mujoco
 import numpy as np
 import trimesh
 
-from hgjax.trial.geometry import Triangles, triangles_from_mesh
+from hgjax.trial.geometry import Triangles
+from scenes.triangles import triangles_from_mesh
 
 HAND_XML = Path(__file__).resolve().parent / "hand.xml"
 

@@ -9,7 +9,8 @@ import numpy as np
 import pandas as pd
 
 from hgjax import bench
-from hgjax.host.runner import default_lanes
+from hgjax.host import program
+from hgjax.host.program import default_lanes
 
 
 def test_the_bench_runs_every_cpu_path_on_the_same_trials(tmp_path, capsys):
@@ -67,25 +68,26 @@ class _FakeGPU:
 
 
 def test_the_gpu_rows_run_the_pool_with_each_cast_side_by_side(monkeypatch, capsys):
-    """With hgjax's runs faked and a fake GPU listed: the pool runs with the default cast
-    and with the other one, then one batch with the default; the rays-per-second line
-    describes the fastest row's cast."""
+    """With hgjax's runs faked and a fake GPU listed: the pool runs with the GPU's
+    default cast and with the other one, then one batch with the default; the
+    rays-per-second line describes the fastest GPU row's cast, picked by platform."""
     calls = []
+    gpu, cpu = _FakeGPU(), jax.devices("cpu")[0]
+    default = program.clustered(gpu.platform)
 
     def fake_run(rows, device, batch=None, lanes=None, mesh=None, clusters=None):
         calls.append((device.platform, lanes, clusters))
-        table = pd.DataFrame({"outcome": 0, "n_probes": 10}, index=rows["trial_id"])
-        fast = device.platform == "gpu" and clusters is (not bench.clustered(device))
+        table = pd.DataFrame({"outcome": "done", "n_probes": 10}, index=rows["trial_id"])
+        fast = device.platform == "gpu" and clusters is (not default)
         return table, 0.1 if fast else 1.0, 2.0, 100.0
 
-    gpu, cpu = _FakeGPU(), jax.devices("cpu")[0]
     monkeypatch.setattr(bench, "run_hgjax", fake_run)
     listed = {"cpu": [cpu], None: [cpu, gpu]}
     monkeypatch.setattr(bench.jax, "devices", lambda kind=None: listed[kind])
     args = argparse.Namespace(quick=False, trials=4, scaling=False, json=None)
     assert bench.main(args) == 0
-    default = bench.clustered(gpu)
-    lanes = bench._pool_lanes(gpu, 4)
+    lanes = bench.pool_lanes(gpu, 4)
+    assert lanes == 1  # 4 trials: the pool's width, where the runner would step one batch
     assert calls[2:] == [("gpu", lanes, default), ("gpu", lanes, not default), ("gpu", None, None)]
     out = capsys.readouterr().out
     other = bench.CAST_NAMES[not default]
@@ -95,11 +97,6 @@ def test_the_gpu_rows_run_the_pool_with_each_cast_side_by_side(monkeypatch, caps
     assert ("cluster boxes" in analysis) == (not default)  # the fast row is the other cast
 
 
-def test_each_cast_is_asked_for_by_the_device_platform():
-    cpu, gpu = jax.devices("cpu")[0], _FakeGPU()
-    assert bench.clustered(cpu)  # the CPU default
-    assert bench.cluster_platforms(cpu, None) == tuple(sorted(bench.geometry.CLUSTERED_PLATFORMS))
-    assert "cpu" not in bench.cluster_platforms(cpu, False)
-    assert "cuda" in bench.cluster_platforms(gpu, True)
-    assert "cuda" not in bench.cluster_platforms(gpu, False)
-    assert "cpu" in bench.cluster_platforms(gpu, False)  # only the device's own is changed
+def test_casts_go_through_the_clusters_on_the_cpu_only():
+    """The measured default: the CPU's casts through the clusters, a GPU's by brute force."""
+    assert program.clustered("cpu") and not program.clustered("gpu")

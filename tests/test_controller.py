@@ -16,15 +16,16 @@ from hgjax.trial import controller
 from hgjax.trial.params import ControllerParams
 
 PARAMS = ControllerParams()
+STEP = 0.004
+"""A trial's step size (m): data of each trial, not a parameter."""
 EPS_MACH = {np.float64: np.finfo(np.float64).eps, np.float32: np.finfo(np.float32).eps}
 
 
-def _law(x, n, concave, x_prev, n_prev, belief, sigma, params):
+def _law(x, n, concave, step, x_prev, n_prev, belief, sigma, params):
     """Every public function of the law at once: one compile per (k, dtype)."""
     return dict(
-        dx=controller.displacements(x, n, concave, params),
+        dx=controller.displacements(x, n, concave, step, params),
         wrench=controller.net_wrench(x, n),
-        errors=controller.errors(x, n),
         done=controller.is_done(x, n, params),
         sigma=controller.curvature_signal(x_prev, n_prev, x, n),
         belief=controller.update_belief(belief, sigma, params),
@@ -33,7 +34,7 @@ def _law(x, n, concave, x_prev, n_prev, belief, sigma, params):
 
 LAW = jax.jit(_law)
 DX = jax.jit(controller.displacements)
-DX_BATCH = jax.jit(jax.vmap(controller.displacements, in_axes=(0, 0, 0, None)))
+DX_BATCH = jax.jit(jax.vmap(controller.displacements, in_axes=(0, 0, 0, None, None)))
 SIGMA = jax.jit(controller.curvature_signal)
 BELIEF = jax.jit(controller.update_belief)
 
@@ -109,11 +110,12 @@ def contact_sets(draw, k):
 
 @st.composite
 def law_params(draw):
-    return PARAMS.replace(
-        step_size=draw(_floats(1e-4, 0.02)),
+    """(params, step size): the law's numbers and a trial's step."""
+    params = PARAMS.replace(
         beta=draw(_floats(0.1, 10.0)),
         gamma=draw(st.one_of(st.just(0.0), _floats(0.0, 100.0), _floats(1.0, 100.0))),
     )
+    return params, draw(_floats(1e-4, 0.02))
 
 
 def _sigmas(params):
@@ -151,7 +153,7 @@ def _numpy_directions(x, n, concave, params):
     return arm, u, f_n, m_n, d_m, norm_df, d_raw, d
 
 
-def _dx_tolerance(x, n, concave, params, eps_mach, base):
+def _dx_tolerance(x, n, concave, params, step, eps_mach, base):
     """Per-contact tolerance on Δx (k,), np.inf where its direction is not determined.
 
     Δx_i = s δ_i/|δ_i| is as accurate as δ_i relative to |δ_i|: near a zero of δ_i (an
@@ -174,12 +176,12 @@ def _dx_tolerance(x, n, concave, params, eps_mach, base):
         + 2 * np.linalg.norm(d_m, axis=-1) * err_uf
         + e * np.linalg.norm(d_raw, axis=-1)  # the projection's cancellation
     )
-    err_dx = params.step_size * 2 * err_d / np.maximum(norm_d, 1e-300)
+    err_dx = step * 2 * err_d / np.maximum(norm_d, 1e-300)
     tol = base + 4 * err_dx
     undetermined = (
         (np.abs(norm_d - params.eps) <= 4 * err_d)
         | (abs(norm_df - params.eps) <= 4 * err_df)
-        | ((err_dx > 0.05 * params.step_size) & (norm_d > params.eps))
+        | ((err_dx > 0.05 * step) & (norm_d > params.eps))
     )
     return np.where(undetermined, np.inf, tol)
 
@@ -194,9 +196,9 @@ def _assert_finite(tree, name):
 # JAX == NumPy reference.
 
 TOL = {
-    # dtype: (Δx base tolerance relative to step size, wrench atol, error atol, σ atol)
-    np.float64: (1e-12 / 0.004, 1e-13, 1e-13, 1e-14),
-    np.float32: (1e-5, 2e-6, 1e-5, 2e-7),
+    # dtype: (Δx base tolerance relative to step size, wrench atol, σ atol)
+    np.float64: (1e-12 / 0.004, 1e-13, 1e-14),
+    np.float32: (1e-5, 2e-6, 2e-7),
 }
 
 
@@ -207,7 +209,7 @@ TOL = {
 def test_law_matches_reference(k, dtype, data):
     kind, x, n = data.draw(contact_sets(k), label="contacts")
     concave = data.draw(arrays(np.bool_, (k,)), label="concave")
-    params = data.draw(law_params(), label="params")
+    params, step = data.draw(law_params(), label="params")
     _, x_prev, n_prev = data.draw(contact_sets(k), label="previous contacts")
     belief = data.draw(arrays(np.bool_, (k,)), label="belief")
     sigma = np.array([data.draw(_sigmas(params), label="sigma") for _ in range(k)])
@@ -216,18 +218,16 @@ def test_law_matches_reference(k, dtype, data):
         x, n, x_prev, n_prev, sigma = (a.astype(np.float32) for a in (x, n, x_prev, n_prev, sigma))
         params = params.replace(a1=float(np.float32(params.a1)), a2=float(np.float32(params.a2)))
 
-    got = LAW(x, n, concave, x_prev, n_prev, belief, sigma, params)
+    got = LAW(x, n, concave, step, x_prev, n_prev, belief, sigma, params)
     _assert_finite(got, f"law[{kind}]")
-    for key in ("dx", "wrench", "errors", "sigma"):
+    for key in ("dx", "wrench", "sigma"):
         for leaf in jax.tree.leaves(got[key]):
             assert leaf.dtype == dtype, f"{key} computed in {leaf.dtype}, not {dtype}"
 
     x64, n64 = x.astype(float), n.astype(float)
-    base_dx, tol_w, tol_e, tol_s = TOL[dtype]
+    base_dx, tol_w, tol_s = TOL[dtype]
     ref_wrench = law.net_wrench(x64, n64)
     assert_tree_close(got["wrench"], ref_wrench, f"net_wrench[{kind}]", atol=tol_w)
-    ref_errors = tuple(0.5 * float(v @ v) for v in ref_wrench)
-    assert_tree_close(got["errors"], ref_errors, f"errors[{kind}]", rtol=tol_e, atol=tol_e)
 
     f_norm, m_norm = (np.linalg.norm(v) for v in ref_wrench)
     if abs(f_norm - params.tau_f) > 1e-5 and abs(m_norm - params.tau_m) > 1e-6:
@@ -239,8 +239,8 @@ def test_law_matches_reference(k, dtype, data):
     np.testing.assert_array_equal(got["belief"], ref_belief, err_msg=f"update_belief[{kind}]")
 
     dx = np.asarray(got["dx"], float)
-    ref_dx = law.displacements(x64, n64, concave, params)
-    tol = _dx_tolerance(x64, n64, concave, params, EPS_MACH[dtype], base_dx * params.step_size)
+    ref_dx = law.displacements(x64, n64, concave, step, params)
+    tol = _dx_tolerance(x64, n64, concave, params, step, EPS_MACH[dtype], base_dx * step)
     for i in range(k):
         if np.isfinite(tol[i]):
             err = np.abs(dx[i] - ref_dx[i]).max()
@@ -250,7 +250,7 @@ def test_law_matches_reference(k, dtype, data):
             )
         else:  # direction is rounding noise: still a step of length s or none
             length = np.linalg.norm(dx[i])
-            assert length == 0 or abs(length - params.step_size) < 1e-5 * params.step_size
+            assert length == 0 or abs(length - step) < 1e-5 * step
 
 
 DEGENERATE = {
@@ -272,16 +272,16 @@ DEGENERATE = {
 def test_degenerate_inputs_stay_finite_and_match(case, concave, dtype):
     x, n = (np.asarray(a, dtype) for a in DEGENERATE[case])
     concave = np.array(concave)
-    got = LAW(x, n, concave, x, n, concave, np.zeros(2, dtype), PARAMS)
+    got = LAW(x, n, concave, STEP, x, n, concave, np.zeros(2, dtype), PARAMS)
     _assert_finite(got, case)
     dx = np.asarray(got["dx"], float)
     if dtype is np.float64:
-        ref = law.displacements(x, n, concave, PARAMS)
+        ref = law.displacements(x, n, concave, STEP, PARAMS)
         assert_tree_close(dx, ref, f"displacements[{case}]", atol=1e-12)
         assert_tree_close(got["wrench"], law.net_wrench(x, n), case, atol=1e-15)
     np.testing.assert_array_equal(got["sigma"], 0.0)
     lengths = np.linalg.norm(dx, axis=-1)
-    assert np.all((lengths == 0) | (np.abs(lengths - PARAMS.step_size) < 1e-6)), lengths
+    assert np.all((lengths == 0) | (np.abs(lengths - STEP) < 1e-6)), lengths
     if case in ("antipodal", "zero_normals", "all_zero"):
         # No force, no moment: no move. (In float32 an antipodal pair still has no
         # rounding here: its numbers are exactly opposite.)
@@ -298,12 +298,11 @@ def test_degenerate_inputs_stay_finite_and_match(case, concave, dtype):
 def test_step_is_tangent_and_of_step_size(k, data):
     kind, x, n = data.draw(contact_sets(k), label="contacts")
     concave = data.draw(arrays(np.bool_, (k,)), label="concave")
-    params = data.draw(law_params(), label="params")
-    dx = np.asarray(DX(x, n, concave, params))
+    params, s = data.draw(law_params(), label="params")
+    dx = np.asarray(DX(x, n, concave, s, params))
     assert np.all(np.isfinite(dx)), kind
     norm_n = np.linalg.norm(n, axis=-1, keepdims=True)
     unit = n / np.where(norm_n > 0, norm_n, 1.0)
-    s = params.step_size
     # One projection leaves a normal part of ~ε|δ before projection|, i.e. of
     # ~ε|δ_raw|/|δ| of the step: negligible unless δ_raw was almost normal.
     _, _, _, _, _, _, d_raw, d = _numpy_directions(x, n, concave, params)
@@ -326,7 +325,7 @@ def test_antipodal_contacts_on_a_sphere_do_not_move(seed):
         n = (x - centre) / radius
         for concave in ([False, False], [True, False], [True, True]):
             params = PARAMS.replace(gamma=float(rng.uniform(0, 100)))
-            dx = np.asarray(DX(x, n, np.array(concave), params))
+            dx = np.asarray(DX(x, n, np.array(concave), STEP, params))
             np.testing.assert_array_equal(dx, 0.0, err_msg=f"{x=}, {n=}, {concave=}")
 
 
@@ -343,8 +342,8 @@ def test_antipodal_float32_needs_an_eps_above_rounding():
         x = np.stack([centre + radius * u, centre - radius * u]).astype(np.float32)
         n = (x - centre.astype(np.float32)) / np.float32(radius)
         no = np.array([False, False])
-        moved += bool(np.any(np.asarray(DX(x, n, no, PARAMS)) != 0))
-        np.testing.assert_array_equal(DX(x, n, no, PARAMS.replace(eps=1e-4)), 0.0)
+        moved += bool(np.any(np.asarray(DX(x, n, no, STEP, PARAMS)) != 0))
+        np.testing.assert_array_equal(DX(x, n, no, STEP, PARAMS.replace(eps=1e-4)), 0.0)
     assert moved > 0  # the default ε does not filter float32 rounding
 
 
@@ -409,13 +408,11 @@ def test_force_law_by_finite_differences(inside, concave, descends, seed, k):
     rng = np.random.default_rng(1000 * k + seed)
     centre, radius, x, n = _sphere_contacts(rng, k, inside)
     params = PARAMS.replace(gamma=0.0, beta=float(rng.uniform(0.5, 2.0)))
-    dx = np.asarray(DX_BATCH(x, n, np.full((BATCH, k), concave), params))
+    dx = np.asarray(DX_BATCH(x, n, np.full((BATCH, k), concave), STEP, params))
     checked = 0
     for b in range(BATCH):
         f_n, _ = law.net_wrench(x[b], n[b])
-        alone, together = _force_fd(
-            x[b], n[b], dx[b], centre[b, 0], radius[b, 0, 0], inside, params.step_size
-        )
+        alone, together = _force_fd(x[b], n[b], dx[b], centre[b, 0], radius[b, 0, 0], inside, STEP)
         rates = np.linalg.norm(f_n - (n[b] @ f_n)[:, None] * n[b], axis=-1)  # |P_i f_n|
         for i in range(k):
             tangential = rates[i]
@@ -445,29 +442,26 @@ def test_moment_law_on_parallel_planes_by_finite_differences(seed):
         e_x = q[:, 0]
         x = local @ q.T + rng.uniform(-0.02, 0.02, 3)
         n = np.stack([-e_x, e_x])
-        params = PARAMS.replace(
-            gamma=float(rng.uniform(1.0, 100.0)), step_size=float(rng.uniform(5e-4, 0.01))
-        )
+        params = PARAMS.replace(gamma=float(rng.uniform(1.0, 100.0)))
+        step = float(rng.uniform(5e-4, 0.01))
         concave = rng.random(2) < 0.5
         f_n, m_n = law.net_wrench(x, n)
         assert np.linalg.norm(f_n) < 1e-15
         m = np.linalg.norm(m_n)
         if m < 1e-3:
             continue
-        dx = np.asarray(DX(x, n, concave, params))
+        dx = np.asarray(DX(x, n, concave, step, params))
         e0 = _e_m(x, n)
         for i in range(2):
             np.testing.assert_allclose(dx[i] @ e_x, 0.0, atol=1e-15)  # stays on its plane
             x1 = x.copy()
-            x1[i] += FD * dx[i] / params.step_size
+            x1[i] += FD * dx[i] / step
             np.testing.assert_allclose((_e_m(x1, n) - e0) / FD, -m, rtol=1e-3)
             x1 = x.copy()
             x1[i] += dx[i]
-            np.testing.assert_allclose(
-                _e_m(x1, n), 0.5 * (m - params.step_size) ** 2, rtol=1e-9, atol=1e-15
-            )
+            np.testing.assert_allclose(_e_m(x1, n), 0.5 * (m - step) ** 2, rtol=1e-9, atol=1e-15)
         np.testing.assert_allclose(
-            _e_m(x + dx, n), 0.5 * (m - 2 * params.step_size) ** 2, rtol=1e-9, atol=1e-15
+            _e_m(x + dx, n), 0.5 * (m - 2 * step) ** 2, rtol=1e-9, atol=1e-15
         )
 
 
@@ -539,9 +533,9 @@ def test_plane_gives_no_curvature_signal():
 def test_jitted_law_compiles_once():
     traces = []
 
-    def law(x, n, concave, params):
+    def law(x, n, concave, step, params):
         traces.append(None)
-        return controller.displacements(x, n, concave, params)
+        return controller.displacements(x, n, concave, step, params)
 
     jitted = jax.jit(law)
     rng = np.random.default_rng(0)
@@ -549,11 +543,10 @@ def test_jitted_law_compiles_once():
         x = rng.uniform(-0.05, 0.05, (2, 3))
         n = _unit_rows(rng.normal(size=(2, 3)))
         params = PARAMS.replace(
-            step_size=step,
             beta=float(rng.uniform(0.1, 5)),
             gamma=float(rng.uniform(0, 50)),
             eps=1e-8,
         )
-        jitted(x, n, rng.random(2) < 0.5, params).block_until_ready()
+        jitted(x, n, rng.random(2) < 0.5, step, params).block_until_ready()
     assert len(traces) == 1
     assert jitted._cache_size() == 1

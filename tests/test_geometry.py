@@ -17,8 +17,10 @@ import trimesh
 from mujoco import mjx
 
 from hgjax.trial import geometry
+from hgjax.trial.model import Model
 from scenes import scene
 from scenes.objects import OBJECT_NAMES
+from scenes.triangles import padded, stack, triangles_from_mesh
 
 DTYPES = ("float32", "float64")
 DIST_TOL = {"float32": 5e-6, "float64": 1e-10}
@@ -36,6 +38,9 @@ BATCHES = (1, 31, 32, 300)
 """R = 32 and up once hit an XLA:CPU fusion bug in `cast`; 1 and 31 sit below it."""
 N_RAYS = 300
 
+CAST = jax.jit(geometry.cast)
+"""`geometry.cast` compiled once per shape (through the clusters, its default)."""
+CAST_BRUTE = jax.jit(geometry.cast_brute)
 cast_world_jit = jax.jit(geometry.cast_world)
 
 
@@ -58,8 +63,6 @@ def _mesh(name: str) -> trimesh.Trimesh:
 
 def _pad() -> int:
     """The padded triangle count that holds every built-in object, as the runner pads."""
-    from hgjax.host.runner import padded
-
     return padded(max(len(_mesh(name).faces) for name in OBJECT_NAMES))
 
 
@@ -182,7 +185,7 @@ def test_cast_matches_numpy_reference_and_trimesh(name, dtype):
     mesh = _mesh(name)
     origin, direction, outside = _rays(name)
     tris = scene.build_scene(name).triangles(dtype=dtype)
-    got = geometry.cast_jit(
+    got = CAST(
         tris, _jnp(origin, dtype), _jnp(direction, dtype), jnp.full(len(origin), RAY_LENGTH, dtype)
     )
     ref_t = _reference(name)
@@ -227,7 +230,7 @@ def test_batch_sizes_jit_and_eager_agree(batch, dtype):
             _jnp(direction[:batch], dtype),
             jnp.full(batch, RAY_LENGTH, dtype),
         )
-        jitted = geometry.cast_jit(*args)
+        jitted = CAST(*args)
         _check_hits(jitted, _reference(name)[:batch], RAY_LENGTH, dtype, _mesh(name).face_normals)
         if dtype != "float32":
             continue
@@ -271,10 +274,8 @@ def test_cast_world_equals_casting_the_moved_mesh(name, dtype):
     )
     ref_t = reference_t(moved.triangles, origin, direction)
     _check_hits(got, ref_t, RAY_LENGTH, dtype, normals=moved.face_normals)
-    world = geometry.triangles_from_mesh(moved.vertices, moved.faces, dtype=dtype)
-    direct = geometry.cast_jit(
-        world, _jnp(origin, dtype), _jnp(direction, dtype), _jnp(length, dtype)
-    )
+    world = triangles_from_mesh(moved.vertices, moved.faces, dtype=dtype)
+    direct = CAST(world, _jnp(origin, dtype), _jnp(direction, dtype), _jnp(length, dtype))
     np.testing.assert_array_equal(got.hit, direct.hit, err_msg="hit vs moved mesh")
     np.testing.assert_allclose(got.dist, direct.dist, rtol=0, atol=DIST_TOL[dtype])
 
@@ -291,7 +292,7 @@ def test_padded_triangles_are_never_hit(dtype):
     start = _f32(_INSIDE_RADIUS * _unit(rng.normal(size=(40, 3))))
     origin = np.concatenate([_rays(name)[0], start])
     direction = np.concatenate([_rays(name)[1], _f32(_unit(-start))])
-    got = geometry.cast_jit(
+    got = CAST(
         tris, _jnp(origin, dtype), _jnp(direction, dtype), jnp.full(len(origin), RAY_LENGTH, dtype)
     )
     assert np.asarray(got.face).max() < n
@@ -301,9 +302,7 @@ def test_padded_triangles_are_never_hit(dtype):
     _check_hits(got, ref_t, RAY_LENGTH, dtype, mesh.face_normals)
 
     # Nothing but padding, posed anywhere: rays aimed at the padded point never hit.
-    only_pad = geometry.triangles_from_mesh(
-        np.zeros((3, 3)), np.zeros((0, 3), int), pad_to=8, dtype=dtype
-    )
+    only_pad = triangles_from_mesh(np.zeros((3, 3)), np.zeros((0, 3), int), pad_to=8, dtype=dtype)
     rot, pos = jnp.eye(3, dtype=dtype), _jnp(_f32([0.01, -0.02, 0.03]), dtype)
     ray_origin = _jnp(_f32(np.asarray(pos) - 0.05 * direction[-40:]), dtype)
     miss = cast_world_jit(
@@ -324,7 +323,7 @@ def test_length_bounds_the_hits(name, dtype):
     length = _f32(np.where(hits, first, 0.05) * np.where(np.arange(len(first)) % 2, 0.999, 1.001))
     length[::7] = 0.0
     tris = scene.build_scene(name).triangles(dtype=dtype)
-    got = geometry.cast_jit(tris, _jnp(origin, dtype), _jnp(direction, dtype), _jnp(length, dtype))
+    got = CAST(tris, _jnp(origin, dtype), _jnp(direction, dtype), _jnp(length, dtype))
     _check_hits(got, ref_t, length, dtype, _mesh(name).face_normals)
     assert np.all(np.asarray(got.dist) <= length.astype(dtype))
     short = (np.arange(len(first)) % 2 == 1) | (length == 0)
@@ -342,9 +341,7 @@ def test_rays_from_inside_hit_the_wall(name, dtype):
     direction = _f32(_unit(rng.normal(size=origin.shape)))
     assert len(origin) >= 32
     tris = scene.build_scene(name).triangles(dtype=dtype)
-    got = geometry.cast_jit(
-        tris, _jnp(origin, dtype), _jnp(direction, dtype), jnp.ones(len(origin), dtype)
-    )
+    got = CAST(tris, _jnp(origin, dtype), _jnp(direction, dtype), jnp.ones(len(origin), dtype))
     assert np.asarray(got.hit).all()
     assert np.all(np.asarray(got.dist) > 1e-3 - DIST_TOL[dtype])
     _check_hits(got, reference_t(mesh.triangles, origin, direction), 1.0, dtype, mesh.face_normals)
@@ -440,7 +437,7 @@ def _assert_same_hits(got, want, what):
 @pytest.mark.parametrize("name", OBJECT_NAMES)
 def test_clusters_hold_every_face_once_in_boxes_that_contain_them(name):
     mesh = _mesh(name)
-    tris = geometry.triangles_from_mesh(mesh.vertices, mesh.faces, pad_to=_pad())
+    tris = triangles_from_mesh(mesh.vertices, mesh.faces, pad_to=_pad())
     face = np.asarray(tris.face)
     assert len(face) % geometry.CLUSTER == 0 and len(face) >= _pad()
     # Zero-area slivers of a boolean (no ray hits them) are left out; every other face is in.
@@ -466,14 +463,14 @@ def test_cast_equals_brute_force_exactly(name, dtype):
     rollout-like rays and the aimed, random and inside rays of `_rays`: every field of
     every hit, bit for bit (the same arithmetic on the same triangles)."""
     mesh = _mesh(name)
-    tris = geometry.triangles_from_mesh(mesh.vertices, mesh.faces, pad_to=_pad(), dtype=dtype)
+    tris = triangles_from_mesh(mesh.vertices, mesh.faces, pad_to=_pad(), dtype=dtype)
     o, d, n = _probe_like_rays(name, 600, seed=1)
     o2, d2, _ = _rays(name)
     origin, direction = np.concatenate([o, o2]), np.concatenate([d, d2])
     length = np.concatenate([n, np.full(len(o2), 0.08)])
     args = [_jnp(a, dtype) for a in (origin, direction, length)]
-    want = geometry.cast_brute_jit(tris, *args)
-    _assert_same_hits(geometry.cast_jit(tris, *args), want, "one call")
+    want = CAST_BRUTE(tris, *args)
+    _assert_same_hits(CAST(tris, *args), want, "one call")
     lanes = jax.jit(jax.vmap(geometry.cast, in_axes=(None, 0, 0, 0)))
     batched = lanes(tris, *(a.reshape((75, 12) + a.shape[1:]) for a in args))
     _assert_same_hits(
@@ -488,11 +485,8 @@ def test_open_rays_go_to_the_brute_force(monkeypatch, open_rays):
     different objects (a batch of mixed meshes)."""
     monkeypatch.setattr(geometry, "_cast_clusters", functools.partial(_CAST_CLUSTERS, nearest=1))
     names = ["sphere", "concave_cube", "capped_cylinder", "cube"]
-    meshes = geometry.stack(
-        [
-            geometry.triangles_from_mesh(_mesh(m).vertices, _mesh(m).faces, pad_to=_pad())
-            for m in names
-        ]
+    meshes = stack(
+        [triangles_from_mesh(_mesh(m).vertices, _mesh(m).faces, pad_to=_pad()) for m in names]
     )
     lanes, per = 32, 6
     which = np.arange(lanes) % len(names)
@@ -523,45 +517,32 @@ def test_open_rays_go_to_the_brute_force(monkeypatch, open_rays):
 _CAST_CLUSTERS = geometry._cast_clusters
 
 
-def _clusters_that_miss(objects, obj, origin, direction, length, nearest=geometry.NEAREST_CLUSTERS):
-    """A stand-in for `geometry._cast_clusters` that claims every ray misses, exactly."""
-    hit, _ = _CAST_CLUSTERS(objects, obj, origin, direction, length, nearest)
-    gone = hit._replace(hit=jnp.zeros_like(hit.hit), dist=length, face=-jnp.ones_like(hit.face))
-    return gone, jnp.ones_like(hit.hit)
-
-
-def test_cast_takes_the_clusters_on_the_platforms_listed(monkeypatch):
-    """On the CPU (listed), `cast` answers through `_cast_clusters`: a stand-in that
-    claims every ray misses, exactly, makes it miss; `cast_brute` still hits."""
-    assert jax.default_backend() in geometry.CLUSTERED_PLATFORMS
-
-    monkeypatch.setattr(geometry, "_cast_clusters", _clusters_that_miss)
+def test_the_cast_is_chosen_at_trace_time_by_the_caller():
+    """`clustered` is static: the clustered cast's program holds `cast_clustered` (a
+    custom batching rule), the brute force's does not, and both hit alike."""
     tris = scene.build_scene("cube").triangles(pad_to=512)
     rays = (jnp.array([[0.1, 0.001, 0.002]]), jnp.array([[-1.0, 0.0, 0.0]]), jnp.array([0.2]))
-    assert bool(geometry.cast_brute(tris, *rays).hit[0])
-    assert not bool(jax.jit(geometry.cast)(tris, *rays).hit[0])
-    batched = jax.jit(jax.vmap(geometry.cast, in_axes=(None, 0, 0, 0)))
-    assert not bool(batched(tris, *(a[None] for a in rays)).hit[0, 0])
+    programs = {
+        c: str(jax.make_jaxpr(lambda *a, c=c: geometry.cast(*a, clustered=c))(tris, *rays))
+        for c in (True, False)
+    }
+    assert "custom_vmap_call" in programs[True]
+    assert "custom_vmap_call" not in programs[False]
+    hits = [CAST(tris, *rays), jax.jit(geometry.cast, static_argnums=4)(tris, *rays, False)]
+    _assert_same_hits(*hits, "clustered against brute force")
+    assert bool(hits[0].hit[0])
 
 
-def test_clustered_on_sets_the_cast_of_what_is_traced_inside(monkeypatch):
-    """With the clusters' stand-in that misses every ray: inside `clustered_on(())` a cast
-    traced on the CPU is the brute force (it hits), inside `clustered_on(("cpu",))` the
-    clusters (it misses); afterwards `CLUSTERED_PLATFORMS` is as it was, error or not."""
-
-    monkeypatch.setattr(geometry, "_cast_clusters", _clusters_that_miss)
-    tris = scene.build_scene("cube").triangles(pad_to=512)
+def test_the_models_cast_is_part_of_its_compiled_program():
+    """A jitted function of the model compiles once per `Model.clustered`, which the jit
+    cache sees (it is part of the model's tree, not a global read while tracing)."""
+    objects = stack([scene.build_scene("cube").triangles(pad_to=512)])
     rays = (jnp.array([[0.1, 0.001, 0.002]]), jnp.array([[-1.0, 0.0, 0.0]]), jnp.array([0.2]))
-    before = geometry.CLUSTERED_PLATFORMS
-    # A fresh lambda each time: `jax.jit(geometry.cast)` would reuse its first trace.
-    with geometry.clustered_on(()):
-        assert geometry.CLUSTERED_PLATFORMS == ()
-        assert bool(jax.jit(lambda *a: geometry.cast(*a))(tris, *rays).hit[0])
-    with geometry.clustered_on(("cpu",)):
-        assert not bool(jax.jit(lambda *a: geometry.cast(*a))(tris, *rays).hit[0])
-    with pytest.raises(RuntimeError), geometry.clustered_on(("rocm",)):
-        raise RuntimeError("inside")
-    assert geometry.CLUSTERED_PLATFORMS == before
+    fn = jax.jit(lambda m, *r: geometry.cast_in(m.objects, 0, *r, clustered=m.clustered))
+    hits = [fn(Model(None, objects, c), *rays) for c in (True, False, True)]
+    assert fn._cache_size() == 2
+    for hit in hits[1:]:
+        _assert_same_hits(hit, hits[0], "each cast")
 
 
 def test_a_subdivided_mesh_gives_the_same_hits(dtype):
@@ -576,7 +557,7 @@ def test_a_subdivided_mesh_gives_the_same_hits(dtype):
     length = np.concatenate([n, np.full(len(o2), 0.08)])
     args = [_jnp(a, dtype) for a in (origin, direction, length)]
     hits = [
-        geometry.cast_jit(geometry.triangles_from_mesh(v, f, dtype=dtype), *args)
+        CAST(triangles_from_mesh(v, f, dtype=dtype), *args)
         for v, f in ((mesh.vertices, mesh.faces), fine)
     ]
     (coarse, finer) = [jax.tree.map(np.asarray, h) for h in hits]

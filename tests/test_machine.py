@@ -13,22 +13,15 @@ from hypothesis import strategies as st
 
 from hgjax.reference import law
 from hgjax.trial import machine
-from hgjax.trial.machine import RECOVERY_FACTORS, Event, Fingers, Phase
-from hgjax.trial.params import ControllerParams
+from hgjax.trial.machine import Event, Fingers, Phase
+from hgjax.trial.params import RECOVERY_FACTORS, ControllerParams
 
-SWITCHING = ControllerParams(switching=True)
-CONVEX_ONLY = ControllerParams(switching=False)
+PARAMS = ControllerParams()
 K = 2
 
 COMMAND = jax.jit(machine.command)
-TRANSITION = jax.jit(machine.transition)  # `switching` is static: one compile per value
+TRANSITION = jax.jit(machine.transition)  # `switching` is data: one compile for both
 FINISH = jax.jit(machine.finish)
-
-
-@jax.jit
-def TRANSITION_TRACED(fingers, event, switching):
-    """The controller chosen by data: `switching` is a traced bool."""
-    return machine.transition(fingers, event, SWITCHING.replace(switching=switching))
 
 
 # --------------------------------------------------------------------------------------
@@ -85,9 +78,7 @@ def _assert_state(got: Fingers, expected: Fingers, name: str) -> None:
 # Random event sequences.
 
 _EDGES = [
-    v
-    for a in (SWITCHING.a1, SWITCHING.a2)
-    for v in (a, -a, np.nextafter(a, 1), -np.nextafter(a, 1))
+    v for a in (PARAMS.a1, PARAMS.a2) for v in (a, -a, np.nextafter(a, 1), -np.nextafter(a, 1))
 ]
 SIGMAS = st.one_of(
     st.sampled_from([0.0, *_EDGES]),
@@ -103,7 +94,7 @@ def episodes(draw):
     """1–30 steps of (dx_law, touched, σ, end) for K fingers.
 
     Each episode has its own touch rate, so that long runs of failed probes (the whole
-    recovery ladder into TIMEOUT) and long runs of touches both occur. `end` is the
+    recovery ladder into LOST) and long runs of touches both occur. `end` is the
     trial-level outcome after the step: rare, as in a rollout.
     """
     touch_rate = draw(st.sampled_from([2, 5, 8, 10]))  # out of 10
@@ -117,7 +108,7 @@ def episodes(draw):
     return steps
 
 
-def _run_both(steps, params, transition=TRANSITION, switching_arg=None):
+def _run_both(steps, switching, params):
     """Step the JAX machine and reference fingers together, comparing after each call.
 
     Returns the phases seen by the JAX machine, (steps, K).
@@ -131,12 +122,9 @@ def _run_both(steps, params, transition=TRANSITION, switching_arg=None):
         ref_cmd = np.array([f.command(dx_law[i]) for i, f in enumerate(refs)])
         assert_tree_close(cmd, ref_cmd, f"step {t}: command")
         event = Event(touched=touched, sigma=sigma, moved=cmd)
-        if switching_arg is None:
-            fingers = transition(fingers, event, params)
-        else:
-            fingers = transition(fingers, event, switching_arg)
+        fingers = TRANSITION(fingers, event, switching, params)
         for i, f in enumerate(refs):
-            f.transition(bool(touched[i]), float(sigma[i]), ref_cmd[i], params)
+            f.transition(bool(touched[i]), float(sigma[i]), ref_cmd[i], switching, params)
         _assert_state(fingers, _reference_state(refs), f"step {t}: transition")
         done, timed_out = end in ("done", "both"), end in ("timeout", "both")
         fingers = FINISH(fingers, jnp.asarray(done), jnp.asarray(timed_out))
@@ -147,22 +135,14 @@ def _run_both(steps, params, transition=TRANSITION, switching_arg=None):
 
 
 @pytest.mark.parametrize("attempts", [3, 1, 0])
-@pytest.mark.parametrize("params", [SWITCHING, CONVEX_ONLY], ids=["switching", "convex"])
+@pytest.mark.parametrize("switching", [True, False], ids=["switching", "convex"])
 @settings(max_examples=40, deadline=None)
 @given(steps=episodes())
-def test_machine_matches_reference(params, attempts, steps):
-    params = params.replace(recovery_attempts=float(attempts))
-    phases = _run_both(steps, params)
-    if not params.switching:
+def test_machine_matches_reference(switching, attempts, steps):
+    params = PARAMS.replace(recovery_attempts=float(attempts))
+    phases = _run_both(steps, switching, params)
+    if not switching:
         assert not np.any(phases == Phase.CONCAVE)
-
-
-@settings(max_examples=40, deadline=None)
-@given(steps=episodes(), switching=st.booleans())
-def test_traced_switching_matches_python_bool(steps, switching):
-    """`switching` as a traced bool under jit behaves as the Python bool does."""
-    params = SWITCHING.replace(switching=switching)
-    _run_both(steps, params, TRANSITION_TRACED, jnp.asarray(switching))
 
 
 # --------------------------------------------------------------------------------------
@@ -175,41 +155,41 @@ MOVE = np.array([[0.004, 0.0, 0.0], [0.0, -0.003, 0.002]])
 @pytest.mark.parametrize("sigma", [0.0, -1e-3, 1e-3])
 def test_failed_probe_enters_recover_with_the_move_pending(concave, sigma):
     phase = Phase.CONCAVE if concave else Phase.CONVEX
-    f = TRANSITION(_fingers(phase, concave), _event(False, sigma, MOVE), SWITCHING)
+    f = TRANSITION(_fingers(phase, concave), _event(False, sigma, MOVE), True, PARAMS)
     np.testing.assert_array_equal(f.phase, Phase.RECOVER)
     np.testing.assert_array_equal(f.concave, concave)  # the failed touch teaches nothing
     np.testing.assert_array_equal(f.attempt, 0)
     np.testing.assert_array_equal(f.pending, MOVE)
 
 
-def test_recovery_ladder_half_quarter_zero_then_timeout():
-    f = TRANSITION(_fingers(Phase.CONVEX), _event(False, 0.0, MOVE), SWITCHING)
-    law = np.full((K, 3), 9.0)  # ignored in RECOVER
+def test_recovery_ladder_half_quarter_zero_then_lost():
+    f = TRANSITION(_fingers(Phase.CONVEX), _event(False, 0.0, MOVE), True, PARAMS)
+    law_dx = np.full((K, 3), 9.0)  # ignored in RECOVER
     for a, factor in enumerate(RECOVERY_FACTORS):
         np.testing.assert_array_equal(f.phase, Phase.RECOVER)
         np.testing.assert_array_equal(f.attempt, a)
-        cmd = COMMAND(f, law)
+        cmd = COMMAND(f, law_dx)
         np.testing.assert_array_equal(cmd, factor * MOVE, err_msg=f"attempt {a}")
-        f = TRANSITION(f, _event(False, 0.0, cmd), SWITCHING)
+        f = TRANSITION(f, _event(False, 0.0, cmd), True, PARAMS)
         np.testing.assert_array_equal(f.pending, MOVE, err_msg="the failed move is kept")
     assert RECOVERY_FACTORS == (0.5, 0.25, 0.0)
-    np.testing.assert_array_equal(f.phase, Phase.TIMEOUT)
-    np.testing.assert_array_equal(COMMAND(f, law), 0.0)
+    np.testing.assert_array_equal(f.phase, Phase.LOST)
+    np.testing.assert_array_equal(COMMAND(f, law_dx), 0.0)
 
 
 @pytest.mark.parametrize("attempts", [0, 1, 2])
 def test_fewer_recovery_attempts_lose_the_contact_sooner(attempts):
     """`recovery_attempts` n: n retries (the first n factors), then the contact is lost;
     with 0 a failed probe loses it at once."""
-    params = SWITCHING.replace(recovery_attempts=float(attempts))
-    f = TRANSITION(_fingers(Phase.CONVEX), _event(False, 0.0, MOVE), params)
+    params = PARAMS.replace(recovery_attempts=float(attempts))
+    f = TRANSITION(_fingers(Phase.CONVEX), _event(False, 0.0, MOVE), True, params)
     law = np.full((K, 3), 9.0)
     for a in range(attempts):
         np.testing.assert_array_equal(f.phase, Phase.RECOVER)
         cmd = COMMAND(f, law)
         np.testing.assert_array_equal(cmd, RECOVERY_FACTORS[a] * MOVE, err_msg=f"attempt {a}")
-        f = TRANSITION(f, _event(False, 0.0, cmd), params)
-    np.testing.assert_array_equal(f.phase, Phase.TIMEOUT)
+        f = TRANSITION(f, _event(False, 0.0, cmd), True, params)
+    np.testing.assert_array_equal(f.phase, Phase.LOST)
 
 
 @pytest.mark.parametrize("attempt", range(len(RECOVERY_FACTORS)))
@@ -224,20 +204,20 @@ def test_fewer_recovery_attempts_lose_the_contact_sooner(attempts):
 )
 def test_recover_touch_returns_to_the_law_of_its_belief(attempt, concave, sigma, phase):
     start = _fingers(Phase.RECOVER, concave, attempt, MOVE)
-    f = TRANSITION(start, _event(True, sigma, 0.5 * MOVE), SWITCHING)
+    f = TRANSITION(start, _event(True, sigma, 0.5 * MOVE), True, PARAMS)
     np.testing.assert_array_equal(f.phase, phase)
     np.testing.assert_array_equal(f.concave, phase == Phase.CONCAVE)
     np.testing.assert_array_equal(f.attempt, 0)
     np.testing.assert_array_equal(f.pending, 0.0)
 
 
-@pytest.mark.parametrize("phase", [Phase.DONE, Phase.TIMEOUT])
+@pytest.mark.parametrize("phase", [Phase.DONE, Phase.TIMEOUT, Phase.LOST])
 @pytest.mark.parametrize("touched", [False, True])
-@pytest.mark.parametrize("params", [SWITCHING, CONVEX_ONLY], ids=["switching", "convex"])
-def test_terminal_phases_stay(phase, touched, params):
+@pytest.mark.parametrize("switching", [True, False], ids=["switching", "convex"])
+def test_terminal_phases_stay(phase, touched, switching):
     start = _fingers(phase, [False, True], [0, 3], MOVE)
     for sigma in (0.0, -1e-3, 1e-3):
-        f = TRANSITION(start, _event(touched, sigma, MOVE * 2), params)
+        f = TRANSITION(start, _event(touched, sigma, MOVE * 2), switching, PARAMS)
         assert_tree_close(f, start, f"{phase.name} σ={sigma}")
         np.testing.assert_array_equal(COMMAND(f, MOVE), 0.0)
         for done, timed_out in ((True, False), (False, True), (True, True)):
@@ -274,36 +254,35 @@ def test_convex_only_never_believes_concave(steps):
     f = machine.init(K, jnp.float64)
     for dx_law, touched, _, _ in steps:
         sigma = np.full(K, 1.0)  # far above a2
-        f = TRANSITION(f, Event(touched, sigma, COMMAND(f, dx_law)), CONVEX_ONLY)
+        f = TRANSITION(f, Event(touched, sigma, COMMAND(f, dx_law)), False, PARAMS)
         assert not np.any(np.asarray(f.phase) == Phase.CONCAVE)
         assert not np.any(np.asarray(f.concave))
 
 
 def test_switching_believes_concave_above_a2_only():
     f = machine.init(K, jnp.float64)
-    a2 = SWITCHING.a2
-    f = TRANSITION(f, _event(True, [a2, np.nextafter(a2, 1)]), SWITCHING)
+    a2 = PARAMS.a2
+    f = TRANSITION(f, _event(True, [a2, np.nextafter(a2, 1)]), True, PARAMS)
     np.testing.assert_array_equal(f.phase, [Phase.CONVEX, Phase.CONCAVE])
-    a1 = SWITCHING.a1
-    f = TRANSITION(f, _event(True, [-np.nextafter(a1, 1), -a1]), SWITCHING)
+    a1 = PARAMS.a1
+    f = TRANSITION(f, _event(True, [-np.nextafter(a1, 1), -a1]), True, PARAMS)
     np.testing.assert_array_equal(f.phase, [Phase.CONVEX, Phase.CONCAVE])
 
 
 @pytest.mark.parametrize("switching", [True, False])
-def test_traced_switching_under_jit_and_vmap(switching):
-    """A traced bool, jitted or batched as data next to the other controller, gives the
-    transition the Python bool gives."""
+def test_a_batch_of_both_controllers_gives_each_its_own_transition(switching):
+    """The controller is data: batched next to the other controller, each trial's
+    transition is the one it has alone, and only the switching one learns concave."""
     start = _fingers([Phase.CONVEX, Phase.CONCAVE], [False, True])
     ev = _event(True, [1e-3, -1e-3])
-    expected = TRANSITION(start, ev, SWITCHING.replace(switching=switching))
-    got = TRANSITION_TRACED(start, ev, jnp.asarray(switching))
-    assert_tree_close(got, expected, f"traced switching={switching}")
-
-    mixed = jax.jit(jax.vmap(TRANSITION_TRACED, in_axes=(None, None, 0)))
-    batch = mixed(start, ev, jnp.array([switching, not switching]))
+    expected = TRANSITION(start, ev, switching, PARAMS)
+    mixed = jax.jit(jax.vmap(machine.transition, in_axes=(None, None, 0, None)))
+    batch = mixed(start, ev, jnp.array([switching, not switching]), PARAMS)
     assert_tree_close(jax.tree.map(lambda a: a[0], batch), expected, "vmapped switching")
-    other = TRANSITION(start, ev, SWITCHING.replace(switching=not switching))
+    other = TRANSITION(start, ev, not switching, PARAMS)
     assert_tree_close(jax.tree.map(lambda a: a[1], batch), other, "vmapped other")
+    learned = np.asarray(expected.concave)
+    np.testing.assert_array_equal(learned, [True, False] if switching else [False, True])
 
 
 def test_init():
@@ -320,7 +299,7 @@ def test_init():
 
 def _random_batch(rng, batch):
     fingers = Fingers(
-        phase=jnp.asarray(rng.integers(0, 5, (batch, K)), jnp.int32),
+        phase=jnp.asarray(rng.integers(0, len(Phase), (batch, K)), jnp.int32),
         concave=jnp.asarray(rng.random((batch, K)) < 0.5),
         attempt=jnp.asarray(rng.integers(0, 3, (batch, K)), jnp.int32),
         pending=jnp.asarray(rng.normal(size=(batch, K, 3)) * 1e-3),
@@ -338,13 +317,13 @@ def test_jitted_transition_compiles_once():
 
     def per_trial(fingers, event, params):
         traces.append(None)
-        return machine.transition(fingers, event, params)
+        return machine.transition(fingers, event, True, params)
 
     jitted = jax.jit(per_trial)
     rng = np.random.default_rng(0)
     for _ in range(4):
         fingers, event = jax.tree.map(lambda a: a[0], _random_batch(rng, 1))
-        params = SWITCHING.replace(
+        params = PARAMS.replace(
             a1=float(rng.uniform(1e-6, 1e-4)), a2=float(rng.uniform(1e-6, 1e-4))
         )
         jax.block_until_ready(jitted(fingers, event, params))
@@ -357,7 +336,7 @@ def test_jitted_vmapped_transition_traces_once_per_batch_size():
 
     def per_trial(fingers, event):
         traces.append(None)
-        return machine.transition(fingers, event, SWITCHING)
+        return machine.transition(fingers, event, True, PARAMS)
 
     batched = jax.jit(jax.vmap(per_trial))
     rng = np.random.default_rng(1)

@@ -10,6 +10,7 @@ import trimesh
 import scenes.objects as objects
 from hgjax.errors import UserError
 from hgjax.trial import geometry
+from scenes.triangles import triangles_from_mesh
 
 
 @pytest.fixture(autouse=True)
@@ -76,7 +77,7 @@ def _flat_seen_head_on(mesh, points):
     origins = np.column_stack([np.full(len(points), 0.1), points])
     directions = np.tile([-1.0, 0.0, 0.0], (len(points), 1))
     hit = geometry.cast(
-        geometry.triangles_from_mesh(mesh.vertices, mesh.faces, dtype=np.float64),
+        triangles_from_mesh(mesh.vertices, mesh.faces, dtype=np.float64),
         origins,
         directions,
         np.full(len(points), 0.2),
@@ -319,7 +320,7 @@ def test_summary_keys_and_types():
 @pytest.mark.parametrize("name", objects.OBJECT_NAMES)
 def test_ray_caster_triangles_are_unit_outward(name):
     mesh = objects.load_object(name)
-    tri = geometry.triangles_from_mesh(mesh.vertices, mesh.faces, dtype=np.float64)._asdict()
+    tri = triangles_from_mesh(mesh.vertices, mesh.faces, dtype=np.float64)._asdict()
     tri = {key: np.asarray(value) for key, value in tri.items()}
     # Booleans leave zero-area slivers (collinear corners) that keep the mesh closed; no
     # ray can hit them, so the caster leaves them out. Every other face is there once.

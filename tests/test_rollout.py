@@ -10,11 +10,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from hgjax.host.runner import padded
+from hgjax.names import Outcome
 from hgjax.reference import serial
-from hgjax.trial import geometry, kinematics, rollout
+from hgjax.trial import kinematics, pool, rollout
+from hgjax.trial.model import Model
 from hgjax.trial.params import ControllerParams
+from hgjax.trial.sensing import seed_words
 from scenes.scene import build_scene
+from scenes.triangles import padded, stack
 
 OBJECTS = ("sphere", "cube", "concave_cube", "capped_cylinder")
 PARAMS = ControllerParams()
@@ -42,39 +45,36 @@ def _inputs(quat, steps, switching, obj, seeds=None):
         pos=jnp.zeros((n, 3)),
         step_size=jnp.asarray(steps, float),
         switching=jnp.asarray(switching),
-        seed=jnp.asarray(rollout.seed_words(np.arange(n) if seeds is None else seeds)),
+        seed=jnp.asarray(seed_words(np.arange(n) if seeds is None else seeds)),
         obj=jnp.asarray(np.broadcast_to(obj, n), jnp.int32),
     )
 
 
 @pytest.fixture(scope="module")
-def objects():
+def model():
     """All four study objects in one stack, as the runner gives them to the rollout."""
     pad = padded(max(len(build_scene(o).mesh.faces) for o in OBJECTS))
-    return geometry.stack([build_scene(o).triangles(pad_to=pad, dtype=np.float64) for o in OBJECTS])
+    objects = stack([build_scene(o).triangles(pad_to=pad, dtype=np.float64) for o in OBJECTS])
+    return Model(hand=kinematics.make_hand(), objects=objects)
 
 
-@pytest.fixture(scope="module")
-def traced():
-    hand = kinematics.make_hand()
-    fn = jax.jit(
-        jax.vmap(
-            lambda h, t, i, p: rollout.trace(h, t, i, p, PROBES), in_axes=(None, None, 0, None)
-        )
-    )
-    return hand, fn
+def _take(model, which):
+    """The model with only the objects `which` (indices) in its stack."""
+    return Model(model.hand, jax.tree.map(lambda a: a[which], model.objects), model.clustered)
+
+
+TRACE = jax.jit(jax.vmap(lambda m, p, i: rollout.trace(m, p, i, PROBES), in_axes=(None, None, 0)))
 
 
 @pytest.mark.parametrize("name", OBJECTS)
-def test_whole_trials_match_the_serial_reference(traced, objects, name):
+def test_whole_trials_match_the_serial_reference(model, name):
     """Each trial picks its object out of the stack of all four."""
-    hand, fn = traced
     scene = build_scene(name)
     n = 4
     quat = _poses(OBJECTS.index(name), n)
     switching = np.array([False, True, False, True])
     steps = np.array([0.002, 0.002, 0.005, 0.005])
-    res, rec = fn(hand, objects, _inputs(quat, steps, switching, OBJECTS.index(name)), PARAMS)
+    res, rec = TRACE(model, PARAMS, _inputs(quat, steps, switching, OBJECTS.index(name)))
     hand_c = serial.SerialHand(scene)
     for i in range(n):
         ref = serial.simulate(
@@ -82,7 +82,7 @@ def test_whole_trials_match_the_serial_reference(traced, objects, name):
         )
         law = "switching" if switching[i] else "convex"
         where = f"{name} trial {i} ({law}, {steps[i] * 1000:g} mm)"
-        assert rollout.OUTCOMES[int(res.outcome[i])] == ref.outcome, where
+        assert Outcome(int(res.outcome[i])) == ref.outcome, where
         assert int(res.n_probes[i]) == ref.n_probes, where
         np.testing.assert_allclose(
             float(res.time_s[i]), ref.time_s, rtol=1e-6, err_msg=where
@@ -91,24 +91,22 @@ def test_whole_trials_match_the_serial_reference(traced, objects, name):
         np.testing.assert_allclose(contacts, np.array(ref.contacts), atol=1e-6, err_msg=where)
 
 
-def test_a_batch_of_mixed_objects_gives_each_trial_its_result_alone(objects):
+def test_a_batch_of_mixed_objects_gives_each_trial_its_result_alone(model):
     """Trials of two objects in one batch (and one compile for every value) end as they
     do in a batch of their own object alone."""
-    hand = kinematics.make_hand()
     fn = jax.jit(rollout.batch)
-    pair = jax.tree.map(lambda a: a[np.array([0, 2])], objects)  # sphere, concave cube
+    pair = _take(model, np.array([0, 2]))  # sphere, concave cube
     quat, steps = _poses(1, 4), [0.004, 0.002, 0.004, 0.002]
     switching, which = [False, True, True, False], np.array([0, 1, 1, 0])
-    mixed = fn(hand, pair, _inputs(quat, steps, switching, which), PARAMS)
-    jax.block_until_ready(fn(hand, pair, _inputs(quat, steps, switching, 1 - which), PARAMS))
+    mixed = fn(pair, PARAMS, _inputs(quat, steps, switching, which))
+    jax.block_until_ready(fn(pair, PARAMS, _inputs(quat, steps, switching, 1 - which)))
     assert fn._cache_size() == 1
     for k in (0, 1):
         rows = np.flatnonzero(which == k)
         alone = jax.jit(rollout.batch)(
-            hand,
-            jax.tree.map(lambda a, k=k: a[k : k + 1], pair),
-            _inputs(quat[rows], np.take(steps, rows), np.take(switching, rows), 0, rows),
+            _take(pair, np.array([k])),
             PARAMS,
+            _inputs(quat[rows], np.take(steps, rows), np.take(switching, rows), 0, rows),
         )
         for name in rollout.Result._fields:
             np.testing.assert_allclose(
@@ -120,11 +118,10 @@ def test_a_batch_of_mixed_objects_gives_each_trial_its_result_alone(objects):
             )
 
 
-def test_lane_pool_gives_every_trial_the_result_of_one_batch(objects):
+def test_lane_pool_gives_every_trial_the_result_of_one_batch(model):
     """7 trials of two objects on 2 lanes, looked at every 3 probes: refills, trials that
     end mid-segment and idle lanes at the end all happen; each trial ends as it does in
     one batch, and a pool told to run the first 4 runs no other."""
-    hand = kinematics.make_hand()
     n = 7
     inputs = _inputs(
         _poses(3, n),
@@ -133,12 +130,12 @@ def test_lane_pool_gives_every_trial_the_result_of_one_batch(objects):
         np.where(np.arange(n) < 5, OBJECTS.index("concave_cube"), OBJECTS.index("cube")),
     )
     params = PARAMS.replace(t_max=60.0)  # short trials, some of them timeouts
-    one = jax.jit(rollout.batch)(hand, objects, inputs, params)
-    pool = jax.jit(lambda *a: rollout.pool(*a[:4], lanes=2, segment=3, count=a[4]))
+    one = jax.jit(rollout.batch)(model, params, inputs)
+    pooled_fn = jax.jit(lambda m, p, i, c: pool.pool(m, p, i, lanes=2, segment=3, count=c))
     assert len(set(np.asarray(one.n_probes))) > 2, "trials should end at different probes"
     # All 7, then the first 4 alone (the rest padding a chunk, never run: zero rows).
     for count in (n, 4):
-        pooled = jax.tree.map(np.asarray, pool(hand, objects, inputs, params, count))
+        pooled = jax.tree.map(np.asarray, pooled_fn(model, params, inputs, count))
         for name in rollout.Result._fields:
             np.testing.assert_array_equal(getattr(pooled, name)[count:], 0, err_msg=name)
         for name in ("outcome", "n_probes", "recoveries"):
@@ -158,41 +155,39 @@ def test_lane_pool_gives_every_trial_the_result_of_one_batch(objects):
 
 
 @pytest.mark.parametrize(
-    "status, spread, outcome",
+    "ended, spread, outcome",
     [
-        (rollout.Status.RUNNING, 0.0, None),
-        (rollout.Status.DONE, 0.0, "done"),
-        (rollout.Status.TIMEOUT, 0.0, "timeout_equilibrium"),
+        (Outcome.RUNNING, 0.0, Outcome.RUNNING),
+        (Outcome.DONE, 0.0, Outcome.DONE),
+        (Outcome.TIMEOUT_CYCLING, 0.0, Outcome.TIMEOUT_EQUILIBRIUM),
         # One of 16 contacts 2 mm off: 1.875 mm from the mean, within one 2 mm step.
-        (rollout.Status.TIMEOUT, 0.002, "timeout_equilibrium"),
-        (rollout.Status.TIMEOUT, 0.0022, "timeout_cycling"),  # 2.06 mm from the mean
-        (rollout.Status.TIMEOUT, 0.01, "timeout_cycling"),
-        (rollout.Status.LOST, 0.0, "lost_contact"),
-        (rollout.Status.UNREACHABLE, 0.0, "unreachable"),
-        (rollout.Status.NONFINITE, 0.0, "nonfinite"),
+        (Outcome.TIMEOUT_CYCLING, 0.002, Outcome.TIMEOUT_EQUILIBRIUM),
+        (Outcome.TIMEOUT_CYCLING, 0.0022, Outcome.TIMEOUT_CYCLING),  # 2.06 mm from the mean
+        (Outcome.TIMEOUT_CYCLING, 0.01, Outcome.TIMEOUT_CYCLING),
+        (Outcome.LOST_CONTACT, 0.0, Outcome.LOST_CONTACT),
+        (Outcome.UNREACHABLE, 0.0, Outcome.UNREACHABLE),
+        (Outcome.NONFINITE, 0.0, Outcome.NONFINITE),
     ],
 )
-def test_each_status_ends_as_its_outcome(status, spread, outcome):
-    """A trial still running (a `trace` cut short) has no outcome, rather than "done"."""
+def test_a_timeout_is_told_settled_or_cycling_at_the_end(ended, spread, outcome):
+    """A trial that ran out of time ends an equilibrium if its contacts settled, else
+    cycling; every other end is kept, and a trial still running (a `trace` cut short) has
+    no outcome rather than "done"."""
     x = jnp.array([[0.03, 0.0, 0.0], [-0.03, 0.0, 0.0]])
     history = jnp.broadcast_to(x, (rollout.HISTORY, 2, 3)).at[0, :, 0].add(spread)
     s = rollout.Trial(
-        q=jnp.zeros(4),
-        x=x,
-        n=jnp.sign(x),
+        at=rollout.Contact(q=jnp.zeros(4), x=x, n=jnp.sign(x)),
         fingers=None,
         t=jnp.asarray(1.0),
         probes=jnp.asarray(3),
         recoveries=jnp.asarray(0),
-        status=jnp.asarray(int(status)),
+        outcome=jnp.asarray(int(ended)),
         key=None,
         history=history,
     )
     inputs = rollout.TrialInputs(
         quat=None, pos=None, step_size=jnp.asarray(0.002), switching=None, seed=None, obj=None
     )
-    res = rollout.result(s, inputs, PARAMS)
-    assert int(res.outcome) == (
-        rollout.NO_OUTCOME if outcome is None else rollout.OUTCOMES.index(outcome)
-    )
+    res = rollout.result(inputs, s)
+    assert Outcome(int(res.outcome)) == outcome
     assert float(res.spread_steps) == pytest.approx(spread * 15 / 16 / 0.002)

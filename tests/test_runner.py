@@ -16,9 +16,10 @@ import pytest
 from hgjax.analysis import stats
 from hgjax.analysis.report import write_report
 from hgjax.errors import UserError
-from hgjax.host.runner import default_lanes, run_sweep
+from hgjax.host.program import default_lanes
+from hgjax.host.runner import run_sweep
 from hgjax.host.sweep import parse_sweep
-from hgjax.trial import rollout
+from hgjax.names import OUTCOMES
 
 
 def _sphere_and_concave_cube(name: str, seed: int, trials: int, steps: str, angles: str) -> str:
@@ -370,7 +371,7 @@ def _assert_finite_and_classified(table):
     # orientation_deg and perturb_deg are NaN by design for random poses: check the results.
     numeric = table.select_dtypes("number").drop(columns=["orientation_deg", "perturb_deg"])
     assert numeric.notna().all().all() and (abs(numeric) < float("inf")).all().all()
-    assert table["outcome"].isin(rollout.OUTCOMES).all()
+    assert table["outcome"].isin(OUTCOMES).all()
     assert (table["success"] == (table["outcome"] == "done")).all()
 
 

@@ -15,8 +15,10 @@ from conftest import assert_tree_close
 from mujoco import mjx
 
 from hgjax.trial import geometry, kinematics, probe
+from hgjax.trial.model import Model
 from hgjax.trial.params import ControllerParams
 from scenes import scene
+from scenes.triangles import stack
 
 SCENES = (
     ("sphere", 1.0),
@@ -147,7 +149,7 @@ def test_kinematics_and_jacobian_match_mujoco_c(hand, hand_c):
             "xpos": d.xpos,
             "xquat": d.xquat,
             "site_xpos": d.site_xpos,
-            "fingertips": kinematics.fingertips(hand, q),
+            "fingertips": kinematics.link_points(hand, q)[:, -1],
             "link_points": kinematics.link_points(hand, q),
             "jacp": jnp.stack([kinematics.hinge_jacobian(hand, d, i, tips[i]) for i in range(2)]),
         }
@@ -365,7 +367,7 @@ def first_touches(hand):
     """
     scenes = [scene.build_scene(name, scale) for name, scale in SCENES]
     pad = max(len(sc.mesh.faces) for sc in scenes)
-    objects = geometry.stack([sc.triangles(pad_to=pad) for sc in scenes])
+    model = Model(hand=hand, objects=stack([sc.triangles(pad_to=pad) for sc in scenes]))
     angles = (ORIENTATIONS_DEG[:, None] + np.array(PERTURBATIONS_DEG)[None]).ravel()
     params = ControllerParams()
 
@@ -373,7 +375,7 @@ def first_touches(hand):
         half = jnp.deg2rad(angle) / 2
         quat = jnp.stack([jnp.cos(half), 0.0, jnp.sin(half), 0.0])  # about world y
         rot, pos = geometry.quat_to_mat(quat), jnp.zeros(3, jnp.float32)
-        return probe.first_touch(hand, objects, probe.Pose(rot=rot, pos=pos, obj=obj), params)
+        return probe.first_touch(model, params, probe.Pose(rot=rot, pos=pos, obj=obj))
 
     run = jax.jit(jax.vmap(jax.vmap(one, in_axes=(None, 0)), in_axes=(0, None)))
     touch, clear = run(jnp.arange(len(scenes)), jnp.asarray(angles, jnp.float32))

@@ -19,12 +19,13 @@ from matplotlib.patches import Patch
 from statsmodels.stats.proportion import proportion_confint
 
 from hgjax.analysis.stats import body_labels, controllers_in, has_orientation
+from hgjax.files import atomic_write
+from hgjax.names import CONVEX, SWITCHING, controller_label
 
 DPI = 120
 # Okabe–Ito: orange and blue stay distinct under every common colour-vision deficiency.
-COLOURS = {"convex": "#E69F00", "switching": "#0072B2"}
+COLOURS = {CONVEX: "#E69F00", SWITCHING: "#0072B2"}
 EXTRA_COLOURS = ["#009E73", "#CC79A7", "#D55E00", "#56B4E9"]
-LABELS = {"convex": "convex-only", "switching": "switching"}
 MARKERS = ["o", "s", "^", "D", "v"]
 LINESTYLES = ["-", "--", ":", "-."]
 
@@ -83,7 +84,7 @@ def success_figure(g: pd.DataFrame, exp: str) -> Figure:
             agg = sub.groupby("step_size_mm")["success"].agg(["sum", "size"])
             rate = agg["sum"] / agg["size"]
             lo, hi = proportion_confint(agg["sum"], agg["size"], method="wilson")
-            label = LABELS.get(c, c) + (f" — {body}" if len(bodies) > 1 else "")
+            label = controller_label(c) + (f" — {body}" if len(bodies) > 1 else "")
             col = colour(c, ctrls)
             ax.plot(
                 agg.index,
@@ -158,7 +159,7 @@ def success_map_figure(g: pd.DataFrame, exp: str) -> Figure:
                     )
             ax.set_xticks(range(len(steps)), [f"{s:g}" for s in steps], fontsize=8)
             ax.set_yticks(range(len(orients)), [f"{o:g}" for o in orients], fontsize=8)
-            title = LABELS.get(c, c) + (f" — {body}" if len(bodies) > 1 else "")
+            title = controller_label(c) + (f" — {body}" if len(bodies) > 1 else "")
             ax.set_title(title, fontsize=10)
             if bi == len(bodies) - 1:
                 ax.set_xlabel("step size (mm)")
@@ -216,7 +217,9 @@ def time_figure(g: pd.DataFrame, exp: str) -> Figure:
         if len(bodies) > 1:
             ax.set_title(body, fontsize=10)
     axes[-1].set_xlabel("step size (mm)")
-    handles = [Patch(facecolor=colour(c, ctrls), alpha=0.75, label=LABELS.get(c, c)) for c in ctrls]
+    handles = [
+        Patch(facecolor=colour(c, ctrls), alpha=0.75, label=controller_label(c)) for c in ctrls
+    ]
     axes[0].legend(handles=handles, title="controller", fontsize=9, loc="best")
     fig.suptitle(f"{exp}: running time of successful trials (failures left out)")
     return fig
@@ -229,11 +232,5 @@ def _figure(width: float, height: float) -> Figure:
 
 
 def save(fig: Figure, path: Path) -> Path:
-    """Save atomically: a reader never sees a half-written PNG."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        fig.savefig(tmp, format="png", dpi=DPI)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    """Save as a PNG, atomically: a reader never sees a half-written one."""
+    return atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=DPI))

@@ -19,9 +19,10 @@ import pandas as pd
 from threadpoolctl import threadpool_limits
 
 from hgjax.analysis import sensitivity
-from hgjax.analysis.figures import LABELS, draw, figure_jobs, figure_stem, save
+from hgjax.analysis.figures import draw, figure_jobs, figure_stem, save
 from hgjax.analysis.stats import (
     ALPHA,
+    EQUILIBRIUM,
     REQUIRED_COLUMNS,
     body_labels,
     by_experiment,
@@ -31,7 +32,9 @@ from hgjax.analysis.stats import (
 )
 from hgjax.analysis.study import STUDY_EFFECTS, study_rows, verdict_counts
 from hgjax.errors import UserError
+from hgjax.files import atomic_write
 from hgjax.host.workers import ONE_THREAD, Workers
+from hgjax.names import CONTROLLERS, CONVEX, SWITCHING, controller_label
 
 NUMERIC_COLUMNS = ("scale", "step_size_mm", "orientation_deg", "time_s", "n_probes")
 
@@ -127,7 +130,8 @@ def _sensitivity(run: Path, df: pd.DataFrame) -> str:
         f"{len(table)} rows.",
         "",
     ]
-    lines += _table(["parameter", "value", "convex-only", "switching", "effect"], rows)
+    head = ["parameter", "value", controller_label(CONVEX), controller_label(SWITCHING), "effect"]
+    lines += _table(head, rows)
     lines += ["![sensitivity](sensitivity.png)", ""]
     return "\n".join(lines)
 
@@ -204,18 +208,21 @@ def _overview(df: pd.DataFrame, run_info: dict[str, Any] | None) -> list[str]:
     rows = []
     for exp in exps:
         g = df[df["experiment"] == exp]
-        rates = [
-            f"{_pct(g.loc[g['controller'] == c, 'success'].mean())}"
-            for c in ("convex", "switching")
-        ]
+        rates = [f"{_pct(g.loc[g['controller'] == c, 'success'].mean())}" for c in CONTROLLERS]
         rows.append([exp, ", ".join(sorted(body_labels(g).unique())), str(len(g)), *rates])
     out += _table(
-        ["experiment", "objects", "trials", "convex-only success", "switching success"], rows
+        [
+            "experiment",
+            "objects",
+            "trials",
+            *(f"{controller_label(c)} success" for c in CONTROLLERS),
+        ],
+        rows,
     )
     counts = pd.crosstab(df["outcome"], df["controller"])
     rows = [[o, *(str(int(v)) for v in r), str(int(r.sum()))] for o, r in counts.iterrows()]
     out += ["Outcomes of all trials:", ""]
-    out += _table(["outcome", *[LABELS.get(c, c) for c in counts.columns], "total"], rows)
+    out += _table(["outcome", *[controller_label(c) for c in counts.columns], "total"], rows)
     return out
 
 
@@ -261,7 +268,7 @@ def _experiment_section(
     out += _table(
         ["controller", "trials", "successes", "success rate"],
         [
-            [LABELS.get(c, c), str(v["n"]), str(v["successes"]), _pct(v["rate"])]
+            [controller_label(c), str(v["n"]), str(v["successes"]), _pct(v["rate"])]
             for c, v in st["success"].items()
         ],
     )
@@ -282,8 +289,8 @@ def findings(st: dict[str, Any]) -> list[str]:
     """Plain-language statements generated from one experiment's statistics."""
     out = []
     succ, fis = st["success"], st["fisher"]
-    if "convex" in succ and "switching" in succ:
-        s, c = succ["switching"], succ["convex"]
+    if CONVEX in succ and SWITCHING in succ:
+        s, c = succ[SWITCHING], succ[CONVEX]
         head = (
             f"The switching controller succeeded in {_pct(s['rate'])} of trials "
             f"({s['successes']}/{s['n']}) vs {_pct(c['rate'])} for convex-only "
@@ -297,10 +304,10 @@ def findings(st: dict[str, Any]) -> list[str]:
         else:
             out.append(f"{head}: no significant difference (Fisher p = {_p(fis['p'])}).")
     else:
-        ran = ", ".join(LABELS.get(c, c) for c in succ)
+        ran = ", ".join(controller_label(c) for c in succ)
         out.append(f"Only {ran} ran here: no comparison of controllers (no Fisher test).")
     for c, r in st["chi2_step"].items():
-        name = LABELS.get(c, c)
+        name = controller_label(c)
         if r["p"] is None:
             out.append(f"For {name}, success across step sizes was not tested ({r['note']}).")
             continue
@@ -321,14 +328,14 @@ def findings(st: dict[str, Any]) -> list[str]:
                 f"Success of {name} showed no significant difference across step "
                 f"sizes ({test}; {span})."
             )
-    means = ", ".join(f"{v:.0f} s for {LABELS.get(c, c)}" for c, v in st["time_mean"].items())
+    means = ", ".join(f"{v:.0f} s for {controller_label(c)}" for c, v in st["time_mean"].items())
     out.append(f"{_anova_finding(st['anova'], 'Running time')} Mean running time: {means}.")
     out.append(_anova_finding(st["anova_successful"], "Among successful trials, running time"))
     fail = st["failures"]
     if fail["n_failures"]:
         out.append(
             f"Of {fail['n_failures']} failures, {_pct(fail['equilibrium_share'])} were "
-            f"equilibria above threshold (timeout_equilibrium); {fail['unreachable']} "
+            f"equilibria above threshold ({EQUILIBRIUM}); {fail['unreachable']} "
             "trial(s) were unreachable."
         )
     else:
@@ -340,9 +347,9 @@ def _step_table(g: pd.DataFrame) -> list[str]:
     """Success per step size, one column per controller (× object)."""
     g = g.assign(body=body_labels(g))
     bodies = sorted(g["body"].unique())
-    ctrls = [c for c in ("convex", "switching") if c in set(g["controller"])]
+    ctrls = [c for c in CONTROLLERS if c in set(g["controller"])]
     cols = [(b, c) for b in bodies for c in ctrls]
-    head = [LABELS.get(c, c) + (f" — {b}" if len(bodies) > 1 else "") for b, c in cols]
+    head = [controller_label(c) + (f" — {b}" if len(bodies) > 1 else "") for b, c in cols]
     rows = []
     for step, sg in g.groupby("step_size_mm", sort=True):
         cells = []
@@ -364,7 +371,7 @@ def _orientation_tables(g: pd.DataFrame) -> list[str]:
         for o in sorted(bg["orientation_deg"].dropna().unique()):
             cells = []
             for s in steps:
-                vals = [rate.get((o, s, c)) for c in ("convex", "switching")]
+                vals = [rate.get((o, s, c)) for c in CONTROLLERS]
                 cells.append(" / ".join("–" if v is None else f"{100 * v:.0f}" for v in vals))
             rows.append([f"{o:g}", *cells])
         out += [
@@ -401,7 +408,7 @@ def _tests(st: dict[str, Any]) -> list[str]:
     out += _anova_lines(st["anova_successful"], "ANOVA of running time, successful trials only")
     rows = [
         [
-            LABELS.get(c, c),
+            controller_label(c),
             _f(r["statistic"]),
             "–" if r["dof"] is None else str(r["dof"]),
             _p(r["p"]),
@@ -450,12 +457,12 @@ def _failures(fail: dict[str, Any]) -> list[str]:
     ]
     rows.append(
         [
-            "share timeout_equilibrium",
+            f"share {EQUILIBRIUM}",
             *(_pct(v["equilibrium_share"]) for v in by_c.values()),
             _pct(fail["equilibrium_share"]),
         ]
     )
-    out = _table(["failure outcome", *(LABELS.get(c, c) for c in by_c), "total"], rows)
+    out = _table(["failure outcome", *(controller_label(c) for c in by_c), "total"], rows)
     return out + [f"Unreachable trials: {fail['unreachable']}.", ""]
 
 
@@ -498,9 +505,4 @@ def _run_info(run: Path) -> dict[str, Any] | None:
 
 
 def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    atomic_write(path, lambda tmp: tmp.write_text(text))

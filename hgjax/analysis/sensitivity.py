@@ -23,7 +23,8 @@ from statsmodels.stats.proportion import confint_proportions_2indep
 
 from hgjax.errors import UserError
 from hgjax.host.sweep import Experiment, Sweep
-from hgjax.trial.params import NUMERIC_FIELDS
+from hgjax.names import CONVEX, SWITCHING
+from hgjax.trial.params import FIELDS
 from scenes.objects import builder_parameters, parse_builtin
 
 BASELINE = "baseline"
@@ -55,7 +56,7 @@ def is_sensitivity_sweep(sweep: Sweep) -> bool:
 def _settings(exp: Experiment) -> dict[str, float]:
     """Everything a sensitivity experiment may change, by name."""
     params = exp.params()
-    out = {f: float(getattr(params, f)) for f in NUMERIC_FIELDS if f not in ("noise_rad",)}
+    out = {f: float(getattr(params, f)) for f in FIELDS if f not in ("noise_rad",)}
     out["noise_deg"] = math.degrees(params.noise_rad)
     return out
 
@@ -115,10 +116,10 @@ def effects(trials: pd.DataFrame, variations: list[Variation]) -> pd.DataFrame:
     for v in variations:
         g = trials[trials["experiment"] == v.experiment]
         counts = {}
-        for c in ("switching", "convex"):
+        for c in (SWITCHING, CONVEX):
             s = g.loc[g["controller"] == c, "success"].astype(bool)
             counts[c] = (int(s.sum()), int(s.size))
-        (s1, n1), (s2, n2) = counts["switching"], counts["convex"]
+        (s1, n1), (s2, n2) = counts[SWITCHING], counts[CONVEX]
         if n1 == 0 or n2 == 0:
             raise UserError(f"sensitivity: experiment {v.experiment!r} lacks a controller")
         lo, hi = confint_proportions_2indep(

@@ -18,13 +18,15 @@ from scipy import stats as sps
 from statsmodels.stats.anova import anova_lm
 from statsmodels.stats.contingency_tables import mcnemar
 
-CONTROLLERS = ("convex", "switching")
+from hgjax.names import CONTROLLERS, CONVEX, SWITCHING, Outcome
+
 CELL_KEYS = ["experiment", "object", "scale", "controller", "step_size_mm", "orientation_deg"]
 REQUIRED_COLUMNS = (*CELL_KEYS, "success", "outcome", "time_s", "n_probes")
-EQUILIBRIUM = "timeout_equilibrium"
 # The study's order of experiments; reports follow it, unknown ids after, sorted.
 STUDY_ORDER = ("sphere", "cube", "cylinder", "concave_cube", "size", "random_pose")
 ALPHA = 0.05
+EQUILIBRIUM = Outcome.TIMEOUT_EQUILIBRIUM.label
+UNREACHABLE = Outcome.UNREACHABLE.label
 
 
 def summary_table(df: pd.DataFrame) -> pd.DataFrame:
@@ -104,11 +106,12 @@ def fisher_controller(df: pd.DataFrame) -> dict[str, Any]:
         test: tested is False, p = 1.0 and the note says why.
     """
     table = []
-    for c in ("switching", "convex"):
+    rows = [SWITCHING, CONVEX]
+    for c in rows:
         s = df.loc[df["controller"] == c, "success"].astype(bool)
         table.append([int(s.sum()), int((~s).sum())])
     t = np.array(table)
-    res = {"rows": ["switching", "convex"], "columns": ["success", "failure"], "table": table}
+    res = {"rows": rows, "columns": ["success", "failure"], "table": table}
     if (t.sum(axis=0) == 0).any() or (t.sum(axis=1) == 0).any():
         empty = [f"row {r}" for r, v in zip(res["rows"], t.sum(axis=1), strict=True) if v == 0]
         empty += [
@@ -262,7 +265,7 @@ def failure_breakdown(df: pd.DataFrame) -> dict[str, Any]:
             "n_failures": n,
             "by_outcome": counts,
             "equilibrium_share": counts.get(EQUILIBRIUM, 0) / n if n else None,
-            "unreachable": int((d["outcome"].astype(str) == "unreachable").sum()),
+            "unreachable": int((d["outcome"].astype(str) == UNREACHABLE).sum()),
         }
 
     res = one(df)
@@ -292,7 +295,7 @@ def paired_outcomes(df: pd.DataFrame) -> dict[str, Any]:
         return {"pairs": 0, "alike": 0, "switching_only": 0, "convex_only": 0, "p": None}
     by = {c: df[df["controller"] == c] for c in CONTROLLERS}
     keys = [k for k in PAIR_KEYS if k in df.columns]
-    pairs = by["convex"].merge(by["switching"], on=keys, suffixes=("_c", "_s"))
+    pairs = by[CONVEX].merge(by[SWITCHING], on=keys, suffixes=("_c", "_s"))
     ok_c, ok_s = pairs["success_c"].astype(bool), pairs["success_s"].astype(bool)
     alike = (pairs["outcome_c"] == pairs["outcome_s"]) & (
         pairs["n_probes_c"] == pairs["n_probes_s"]

@@ -29,12 +29,12 @@ from hgjax.analysis.stats import (
     failure_breakdown,
     fisher_controller,
 )
+from hgjax.names import CONTROLLERS, CONVEX, SWITCHING, controller_label
 
 STUDY_EFFECTS = {"concave_cube": 0.566 - 0.0867}
 """The study's switching minus convex-only success per object, where it gives both rates."""
 HIGH = 0.5
 """A success rate read as "high" where the study gives no figure."""
-NAMES = {"convex": "convex-only", "switching": "switching"}
 
 
 class Result(NamedTuple):
@@ -101,7 +101,7 @@ def _missing_controller(d: pd.DataFrame) -> str | None:
     """Why the two controllers cannot be compared on `d`, or None when they can."""
     if d.empty:
         return "no trials"
-    absent = [NAMES[c] for c in NAMES if not (d["controller"] == c).any()]
+    absent = [controller_label(c) for c in CONTROLLERS if not (d["controller"] == c).any()]
     return f"no {' or '.join(absent)} trials" if absent else None
 
 
@@ -122,15 +122,15 @@ def compare_success(d: pd.DataFrame, verdict: Callable[[float, float, float], bo
     """Success rate per controller, Fisher's exact test, and the verdict on them."""
     if why := _missing_controller(d):
         return not_run(why)
-    ok = {c: d.loc[d["controller"] == c, "success"].astype(bool) for c in NAMES}
+    ok = {c: d.loc[d["controller"] == c, "success"].astype(bool) for c in CONTROLLERS}
     fis = fisher_controller(d)
     rates = {c: float(s.mean()) for c, s in ok.items()}
     return Result(
-        ours=", ".join(f"{NAMES[c]} {_rate(s)}" for c, s in ok.items()),
+        ours=", ".join(f"{controller_label(c)} {_rate(s)}" for c, s in ok.items()),
         test="Fisher" if fis["tested"] else "Fisher (every trial alike: no test)",
         p=fis["p"],
-        holds=verdict(rates["convex"], rates["switching"], fis["p"]),
-        values={"rate_convex": rates["convex"], "rate_switching": rates["switching"]},
+        holds=verdict(rates[CONVEX], rates[SWITCHING], fis["p"]),
+        values={f"rate_{c}": rates[c] for c in CONTROLLERS},
     )
 
 
@@ -138,9 +138,9 @@ def switching_faster(d: pd.DataFrame) -> Result:
     """Mean running time per controller and the controller term of the time ANOVA."""
     if why := _missing_controller(d):
         return not_run(why)
-    means = {c: float(d.loc[d["controller"] == c, "time_s"].mean()) for c in NAMES}
-    ours = ", ".join(f"{NAMES[c]} {m:.1f} s" for c, m in means.items())
-    values = {"time_mean_convex": means["convex"], "time_mean_switching": means["switching"]}
+    means = {c: float(d.loc[d["controller"] == c, "time_s"].mean()) for c in CONTROLLERS}
+    ours = ", ".join(f"{controller_label(c)} {m:.1f} s" for c, m in means.items())
+    values = {f"time_mean_{c}": means[c] for c in CONTROLLERS}
     an = anova_time(d)
     term = an["terms"].get("controller")
     if an["error"] or term is None or term["p"] is None:
@@ -150,7 +150,7 @@ def switching_faster(d: pd.DataFrame) -> Result:
         ours=ours,
         test=f"ANOVA, controller F = {term['F']:.3g}",
         p=term["p"],
-        holds=means["switching"] < means["convex"] and term["p"] < ALPHA,
+        holds=means[SWITCHING] < means[CONVEX] and term["p"] < ALPHA,
         values={**values, "F": term["F"]},
     )
 
@@ -164,18 +164,20 @@ def step_size_matters(d: pd.DataFrame) -> Result:
     if why := _missing_controller(d):
         return not_run(why)
     chi = chi2_steps(d)
-    if any(chi[c]["note"] == "a single step size: no test" for c in NAMES):
+    if any(chi[c]["note"] == "a single step size: no test" for c in CONTROLLERS):
         return not_run("a single step size")
     parts, values = [], {}
-    for c in NAMES:
+    for c in CONTROLLERS:
         r = chi[c]
         values[f"chi2_{c}"], values[f"p_{c}"] = r["statistic"], r["p"]
         if r["p"] is None:
-            parts.append(f"{NAMES[c]} no test ({r['note']})")
+            parts.append(f"{controller_label(c)} no test ({r['note']})")
         else:
             sig = "p < 0.05" if r["p"] < ALPHA else "p ≥ 0.05"
-            parts.append(f"{NAMES[c]} χ² = {r['statistic']:.3g}, df = {r['dof']} ({sig})")
-    ps = [chi[c]["p"] for c in NAMES]
+            parts.append(
+                f"{controller_label(c)} χ² = {r['statistic']:.3g}, df = {r['dof']} ({sig})"
+            )
+    ps = [chi[c]["p"] for c in CONTROLLERS]
     p = None if None in ps else max(ps)
     return Result(
         ours="; ".join(parts),
@@ -188,7 +190,7 @@ def step_size_matters(d: pd.DataFrame) -> Result:
 
 def convex_better_small(d: pd.DataFrame) -> Result:
     """Convex-only success at ×0.5 against the other sizes pooled, Fisher 2×2."""
-    d = d[(d["controller"] == "convex") & (d["object"].astype(str) == "concave_cube")]
+    d = d[(d["controller"] == CONVEX) & (d["object"].astype(str) == "concave_cube")]
     small = np.isclose(d["scale"].to_numpy(dtype=float), 0.5)
     if not small.any() or small.all():
         return not_run("no convex-only trials at ×0.5" if not small.any() else "only ×0.5")
@@ -200,7 +202,7 @@ def convex_better_small(d: pd.DataFrame) -> Result:
     r_small, r_other = float(ok[small].mean()), float(ok[~small].mean())
     others = ", ".join(f"×{s:g}" for s in sorted(set(d["scale"][~small])))
     return Result(
-        ours="convex-only " + ", ".join(parts),
+        ours=f"{controller_label(CONVEX)} " + ", ".join(parts),
         test=f"Fisher, ×0.5 vs {others} pooled",
         p=p,
         holds=r_small > r_other and p < ALPHA,
@@ -216,7 +218,7 @@ def equilibria_share(d: pd.DataFrame, share: float = 0.7) -> Result:
     if not fail["n_failures"]:
         return Result("no failures", "–", None, None)
     each = [
-        f"{NAMES.get(c, c)} {100 * v['equilibrium_share']:.0f}% of {v['n_failures']}"
+        f"{controller_label(c)} {100 * v['equilibrium_share']:.0f}% of {v['n_failures']}"
         for c, v in fail["by_controller"].items()
         if v["n_failures"]
     ]

@@ -73,12 +73,10 @@ import pandas as pd
 from scipy.spatial.transform import Rotation
 
 from hgjax.errors import UserError
-from hgjax.trial.machine import RECOVERY_FACTORS
-from hgjax.trial.params import NUMERIC_FIELDS, ControllerParams
-from scenes.objects import OBJECT_NAMES, canonical_spec, parse_builtin
-from scenes.objects import object_label as _mesh_label
+from hgjax.names import CONTROLLERS
+from hgjax.trial.params import FIELDS, RECOVERY_FACTORS, ControllerParams
+from scenes.objects import OBJECT_NAMES, canonical_spec, object_label, parse_builtin
 
-CONTROLLERS = ("convex", "switching")
 POSES = ("orientation", "random")
 MAX_ORIENTATIONS = 10_000
 """Most orientation values one range may produce (guards against step = 1e-9)."""
@@ -101,7 +99,7 @@ _FACTOR_DEFAULTS: dict[str, Any] = {
     "position_sd_mm": 3.0,
 }
 _EXPERIMENT_KEYS = ("id", "objects", "controller", "sensing", *_FACTOR_DEFAULTS)
-_CONTROLLER_KEYS = tuple(f for f in NUMERIC_FIELDS if f not in ("step_size", "noise_rad"))
+_CONTROLLER_KEYS = tuple(f for f in FIELDS if f != "noise_rad")
 _MAY_BE_ZERO = ("dwell", "clearance", "link_margin")
 _INTEGERS = {"recovery_attempts": (0, len(RECOVERY_FACTORS))}
 """[controller] keys that take whole numbers, with their (least, most)."""
@@ -154,7 +152,7 @@ class Sweep:
     """Overrides of `ControllerParams` numeric fields from [controller]."""
     noise_rad: float
     chunk_size: int | None
-    """Trials per batch; None: the runner's default for the device (`runner.default_chunk`)."""
+    """Trials per batch; None: the default for the device (`program.default_chunk`)."""
     record: int
     text: str
     """The file's exact contents, kept so a run can store the sweep it ran."""
@@ -220,10 +218,10 @@ def parse_sweep(text: str, source: str = "<sweep>", base_dir: str | Path = Path(
     )
 
 
-def object_label(spec: str) -> str:
-    """The `object` column for an object spec: the built-in name (with its changed
-    dimensions), or the mesh file's stem."""
-    return _mesh_label(spec)
+def metres(mm):
+    """Millimetres of the sweep's `*_mm` fields and columns as the metres of the trial:
+    the one conversion, so every path turns a length into the same float."""
+    return mm / 1000.0
 
 
 def plan(sweep: Sweep) -> dict:
@@ -302,7 +300,7 @@ def _draw_pose(exp: Experiment, digest: bytes) -> tuple[float, ...]:
     if exp.pose == "orientation":
         perturb = float(rng.uniform(-exp.perturb_deg, exp.perturb_deg))
         return (perturb, 0.0, 0.0, 0.0) + (math.nan,) * 4
-    position = rng.normal(0.0, exp.position_sd_mm / 1000.0, size=3)
+    position = rng.normal(0.0, metres(exp.position_sd_mm), size=3)
     x, y, z, w = Rotation.random(None, rng).as_quat(canonical=True)  # scipy is xyzw
     return (math.nan, *map(float, position), float(w), float(x), float(y), float(z))
 
@@ -542,7 +540,7 @@ def _resolve_object(name: str, where: str, base_dir: Path) -> str:
         raise UserError(f"{where}: objects: {err}") from None
     if builtin is not None:
         try:
-            _mesh_label(name)
+            object_label(name)
         except UserError as err:
             raise UserError(f"{where}: objects: {err}") from None
         return canonical_spec(name)

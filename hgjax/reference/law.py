@@ -9,17 +9,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from hgjax.trial.machine import RECOVERY_FACTORS, Phase
-from hgjax.trial.params import ControllerParams
+from hgjax.trial.machine import Phase
+from hgjax.trial.params import RECOVERY_FACTORS, ControllerParams
 
 
 def _norm(v) -> float:
     return float(np.sqrt(sum(float(c) * float(c) for c in v)))
 
 
-def _unit(v, eps: float) -> np.ndarray:
+def unit(v, eps: float) -> tuple[np.ndarray, float]:
+    """v / |v| and |v|; the zero vector where |v| <= eps."""
     n = _norm(v)
-    return np.asarray(v, float) / n if n > eps else np.zeros(3)
+    return (np.asarray(v, float) / n if n > eps else np.zeros(3)), n
 
 
 def net_wrench(x, n):
@@ -42,10 +43,10 @@ def is_done(x, n, params: ControllerParams) -> bool:
     return _norm(f_n) < params.tau_f and _norm(m_n) < params.tau_m
 
 
-def displacements(x, n, concave, params: ControllerParams) -> np.ndarray:
-    """Δx (k, 3): one contact at a time, exactly as SPEC §1 writes it."""
+def displacements(x, n, concave, step_size: float, params: ControllerParams) -> np.ndarray:
+    """Δx (k, 3) of length `step_size`: one contact at a time, exactly as SPEC §1 writes it."""
     x = np.asarray(x, float)
-    n = np.array([_unit(v, params.eps) for v in np.asarray(n, float)])
+    n = np.array([unit(v, params.eps)[0] for v in np.asarray(n, float)])
     f_n, m_n = net_wrench(x, n)
     out = np.zeros_like(x)
     for i in range(len(x)):
@@ -59,7 +60,7 @@ def displacements(x, n, concave, params: ControllerParams) -> np.ndarray:
         P = np.eye(3) - np.outer(n[i], n[i])
         d = P @ d
         if _norm(d) > params.eps:
-            out[i] = params.step_size * d / _norm(d)
+            out[i] = step_size * d / _norm(d)
     return out
 
 
@@ -94,20 +95,22 @@ class Finger:
             return RECOVERY_FACTORS[self.attempt] * self.pending
         return np.zeros(3)
 
-    def transition(self, touched: bool, sigma: float, moved, params: ControllerParams):
+    def transition(self, touched: bool, sigma: float, moved, switching: bool, params):
+        """After a probe: `touched` it, with curvature signal `sigma`, having moved `moved`;
+        `switching`: the controller updates its curvature belief (else it stays convex)."""
         if self.phase in (Phase.CONVEX, Phase.CONCAVE):
             if touched:
-                if params.switching:
+                if switching:
                     self.concave = update_belief(self.concave, sigma, params)
                 self.phase = Phase.CONCAVE if self.concave else Phase.CONVEX
                 self.attempt = 0
             else:
-                self.phase = Phase.RECOVER if params.recovery_attempts > 0 else Phase.TIMEOUT
+                self.phase = Phase.RECOVER if params.recovery_attempts > 0 else Phase.LOST
                 self.attempt = 0
                 self.pending = np.asarray(moved, float).copy()
         elif self.phase == Phase.RECOVER:
             if touched:
-                if params.switching:
+                if switching:
                     self.concave = update_belief(self.concave, sigma, params)
                 self.phase = Phase.CONCAVE if self.concave else Phase.CONVEX
                 self.attempt = 0
@@ -115,4 +118,4 @@ class Finger:
             else:
                 self.attempt += 1
                 if self.attempt >= min(params.recovery_attempts, len(RECOVERY_FACTORS)):
-                    self.phase = Phase.TIMEOUT
+                    self.phase = Phase.LOST

@@ -15,11 +15,14 @@ import jax
 import mujoco
 import numpy as np
 
+from hgjax.names import Outcome
 from hgjax.reference import law
 from hgjax.trial.kinematics import IK_DAMPING, IK_ITERATIONS, PITCH_WEIGHT
 from hgjax.trial.machine import Phase
 from hgjax.trial.params import ControllerParams
-from hgjax.trial.rollout import HISTORY, OUTCOMES, noise_key, seed_words, settled, spread
+from hgjax.trial.probe import TINY
+from hgjax.trial.rollout import HISTORY, settled, spread
+from hgjax.trial.sensing import noise_key, seed_words
 from scenes.scene import (
     APPROACH_STAGES,
     DOFS_PER_FINGER,
@@ -36,7 +39,7 @@ _GROUPS = np.array([g == OBJECT_GROUP for g in range(6)], np.uint8)
 
 @dataclasses.dataclass
 class SerialResult:
-    outcome: str
+    outcome: Outcome
     time_s: float
     n_probes: int
     recoveries: int
@@ -123,18 +126,17 @@ class SerialHand:
 
 
 def _unit(v):
-    n = np.linalg.norm(v)
-    return (v / n if n > 1e-12 else np.zeros(3)), n
+    return law.unit(v, TINY)
 
 
 def _sense(key, n, params: ControllerParams):
     """The rollout's sensing noise, drawn from the same JAX stream (no noise: n itself)."""
     if params.noise_rad == 0.0:
-        return np.array([law._unit(v, params.eps) for v in n])
+        return np.array([law.unit(v, params.eps)[0] for v in n])
     noise = np.asarray(
         jax.random.normal(key, n.shape, np.float32 if n.dtype == np.float32 else None)
     )
-    return np.array([law._unit(v, params.eps) for v in n + params.noise_rad * noise])
+    return np.array([law.unit(v, params.eps)[0] for v in n + params.noise_rad * noise])
 
 
 def _elapsed(path, move, params):
@@ -173,7 +175,6 @@ def simulate(
     hand: SerialHand | None = None,
 ) -> SerialResult:
     """One trial, exactly as `hgjax.trial.rollout.simulate` runs it, in NumPy + MuJoCo C."""
-    params = params.replace(step_size=float(step_size), switching=bool(switching))
     hand = hand or SerialHand(scene)
     hand.set_pose(np.asarray(quat, float), np.asarray(pos, float))
     k = hand.k
@@ -189,13 +190,13 @@ def simulate(
     history = [x.copy()] * HISTORY
     probes = recoveries = 0
     if not (clear and ok.all()):
-        status = "unreachable"
+        outcome = Outcome.UNREACHABLE
     elif law.is_done(x, n, params):
-        status = "done"
+        outcome = Outcome.DONE
     else:
-        status = "running"
-    while status == "running":
-        dx_law = law.displacements(x, n, [f.concave for f in fingers], params)
+        outcome = Outcome.RUNNING
+    while outcome == Outcome.RUNNING:
+        dx_law = law.displacements(x, n, [f.concave for f in fingers], step_size, params)
         dx = np.array([f.command(dx_law[i]) for i, f in enumerate(fingers)])
         move = np.array([f.phase <= Phase.RECOVER for f in fingers])
         touched = np.zeros(k, bool)
@@ -230,7 +231,7 @@ def simulate(
         for i, f in enumerate(fingers):
             sigma = law.curvature_signal(x[i], n[i], x_next[i], n_next[i])
             if move[i]:
-                f.transition(bool(ok[i]), sigma, dx[i], params)
+                f.transition(bool(ok[i]), sigma, dx[i], bool(switching), params)
         recoveries += int(np.sum(move & ~ok))
         x, n = x_next, n_next
         t += _elapsed(path, move, params)
@@ -239,16 +240,16 @@ def simulate(
         contacts.append(x.copy())
         in_contact = all(f.phase in (Phase.CONVEX, Phase.CONCAVE) for f in fingers)
         if in_contact and law.is_done(x, n, params):
-            status = "done"
-        elif any(f.phase == Phase.TIMEOUT for f in fingers):
-            status = "lost_contact"
+            outcome = Outcome.DONE
+        elif any(f.phase == Phase.LOST for f in fingers):
+            outcome = Outcome.LOST_CONTACT
         elif t >= params.t_max:
             spread_steps = float(spread(np.array(history))) / step_size
-            status = "timeout_equilibrium" if settled(spread_steps) else "timeout_cycling"
-    assert status in OUTCOMES
+            settle = settled(spread_steps)
+            outcome = Outcome.TIMEOUT_EQUILIBRIUM if settle else Outcome.TIMEOUT_CYCLING
     f_n, m_n = law.net_wrench(x, n)
     return SerialResult(
-        status,
+        outcome,
         t,
         probes,
         recoveries,

@@ -11,6 +11,8 @@ centroid `c`) toward zero:
     δ_i   = δ_f,i + N(δ_f,i) δ_m,i,     N(v) = I − v vᵀ / vᵀv   (I when v = 0)
     Δx_i  = s · P_i δ_i / |P_i δ_i|,     P_i = I − n_i n_iᵀ      (0 when |P_i δ_i| < ε)
 
+with s the trial's step size.
+
 Every function here works on one trial (no batch axis) in float32 or float64; batch
 with `jax.vmap`. Nothing divides by a norm that can vanish, so degenerate input
 (coincident contacts, zero net force, zero moment, opposed normals, normals that are
@@ -24,8 +26,10 @@ import jax.numpy as jnp
 from hgjax.trial.params import ControllerParams
 
 
-def _safe_unit(v: jnp.ndarray, eps: float) -> tuple[jnp.ndarray, jnp.ndarray]:
-    """Unit vectors along the last axis and their norms; zero where the norm < eps."""
+def safe_unit(v: jnp.ndarray, eps: float) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """Unit vectors along the last axis and their norms; zero where the norm <= eps.
+
+    Nothing divides by a norm that can vanish, and the gradient stays finite there."""
     norm = jnp.sqrt(jnp.sum(v * v, axis=-1, keepdims=True))
     big = norm > eps
     unit = jnp.where(big, v / jnp.where(big, norm, 1.0), 0.0)
@@ -34,7 +38,7 @@ def _safe_unit(v: jnp.ndarray, eps: float) -> tuple[jnp.ndarray, jnp.ndarray]:
 
 def unit_normals(n: jnp.ndarray, eps: float = 1e-9) -> jnp.ndarray:
     """Renormalise sensed normals (k, 3); a zero normal stays zero."""
-    return _safe_unit(n, eps)[0]
+    return safe_unit(n, eps)[0]
 
 
 def net_wrench(x: jnp.ndarray, n: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
@@ -50,12 +54,6 @@ def net_wrench(x: jnp.ndarray, n: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray
     f = -n
     c = jnp.mean(x, axis=0)
     return jnp.sum(f, axis=0), jnp.sum(jnp.cross(x - c, f), axis=0)
-
-
-def errors(x: jnp.ndarray, n: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
-    """Force error e_f = ½|f_n|² and moment error e_m = ½|m_n|²."""
-    f_n, m_n = net_wrench(x, n)
-    return 0.5 * jnp.dot(f_n, f_n), 0.5 * jnp.dot(m_n, m_n)
 
 
 def is_done(x: jnp.ndarray, n: jnp.ndarray, params: ControllerParams) -> jnp.ndarray:
@@ -82,22 +80,26 @@ def directions(
     d_f = sign * params.beta * f_n[None, :]  # (k, 3)
     d_m = params.gamma * jnp.cross(m_n[None, :], f)  # (k, 3)
     # N(d_f) d_m: drop the part of the moment step that fights the force step.
-    u_f, _ = _safe_unit(d_f, params.eps)
+    u_f, _ = safe_unit(d_f, params.eps)
     d_m = d_m - jnp.sum(u_f * d_m, axis=-1, keepdims=True) * u_f
     d = d_f + d_m
     return d - jnp.sum(n * d, axis=-1, keepdims=True) * n
 
 
 def displacements(
-    x: jnp.ndarray, n: jnp.ndarray, concave: jnp.ndarray, params: ControllerParams
+    x: jnp.ndarray,
+    n: jnp.ndarray,
+    concave: jnp.ndarray,
+    step_size: jnp.ndarray,
+    params: ControllerParams,
 ) -> jnp.ndarray:
     """Tangential contact displacements Δx_i of the composed law (k, 3), m.
 
-    Each has length `params.step_size`, or is zero where the composed direction
+    Each has length `step_size` (m, the trial's), or is zero where the composed direction
     vanishes (below `params.eps`), e.g. at an antipodal grasp.
     """
-    u, _ = _safe_unit(directions(x, n, concave, params), params.eps)
-    return params.step_size * u
+    u, _ = safe_unit(directions(x, n, concave, params), params.eps)
+    return step_size * u
 
 
 def curvature_signal(

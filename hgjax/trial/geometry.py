@@ -4,11 +4,12 @@ MJX's collision contacts use a mesh's convex hull, which would erase every conca
 this project studies, so touches are found by intersecting a fingertip's path with the
 actual triangles (Möller–Trumbore). `mjx.ray` does the same brute-force test but gives
 back neither the face nor its normal; here the triangles are data, not model constants,
-so one compiled rollout serves every object and scale padded to the same size.
+so one compiled rollout serves every object and scale padded to the same size. The
+arrays are built on the host (`scenes.triangles`); this module only casts.
 
-On the platforms of `CLUSTERED_PLATFORMS` a cast does not test every triangle (elsewhere
-it does: `cast_brute`). The triangles are grouped into clusters of `CLUSTER` neighbours
-(a median split of their centroids) with padded bounding boxes; a ray is tested against
+A cast either tests every triangle (`cast_brute`) or, with `clustered` (the model's
+choice, made on the host per device), goes through clusters: the triangles are stored
+in clusters of `CLUSTER` neighbours with padded bounding boxes; a ray is tested against
 every box, then against the triangles of the `NEAREST_CLUSTERS` boxes it enters first.
 That answer is exact whenever the ray enters no more boxes, or its hit comes before the
 next box's entry; the few rays of a batch for which neither holds are cast again
@@ -18,8 +19,6 @@ tie-break included.
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Iterator
 from typing import NamedTuple
 
 import jax
@@ -47,75 +46,6 @@ class Triangles(NamedTuple):
     face: jnp.ndarray  # (T,) int32 the row's face in the mesh (−1 for padding)
     lo: jnp.ndarray  # (K, 3) lower corner of each cluster's padded box (+inf: empty)
     hi: jnp.ndarray  # (K, 3) upper corner (−inf: empty)
-
-
-def clusters(v0, e1, e2, size: int = CLUSTER) -> np.ndarray:
-    """Clusters of `size` neighbouring triangles: (K, size) face ids, −1 where a cluster
-    is not full, K = len(v0) / size rounded up. Zero-area triangles (never hit) are left
-    out. Each split halves a set of clusters along the longest extent of its triangles'
-    centroids, at a multiple of `size`, so every cluster but the last of a split is full.
-    """
-    v0, e1, e2 = (np.asarray(a, np.float64) for a in (v0, e1, e2))
-    k = -(-len(v0) // size)
-    real = np.flatnonzero(np.linalg.norm(np.cross(e1, e2), axis=1) > 0)
-    centroid = v0 + (e1 + e2) / 3
-
-    def split(ids, n):
-        if n <= 1:
-            return [ids]
-        c = centroid[ids]
-        order = ids[np.argsort(c[:, np.argmax(c.max(0) - c.min(0))], kind="stable")]
-        cut = (n // 2) * size
-        return split(order[:cut], n // 2) + split(order[cut:], n - n // 2)
-
-    table = np.full((k, size), -1, np.int32)
-    for i, ids in enumerate(split(real, -(-len(real) // size)) if len(real) else []):
-        table[i, : len(ids)] = ids
-    return table
-
-
-def triangles_from_mesh(vertices, faces, pad_to: int | None = None, dtype=np.float32) -> Triangles:
-    """Triangle arrays from a mesh, padded with zero-area triangles that no ray hits.
-
-    Args:
-      vertices: (V, 3) m. faces: (T, 3) vertex indices, wound outward (counter-clockwise).
-      pad_to: total triangle count after padding (>= T); None keeps T.
-    """
-    v = np.asarray(vertices, np.float64)[np.asarray(faces)]
-    v0, e1, e2 = v[:, 0], v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]
-    cross = np.cross(e1, e2)
-    norm = np.linalg.norm(cross, axis=1, keepdims=True)
-    # A zero-area triangle (no ray can hit it) gets a zero normal rather than NaN.
-    normal = np.divide(cross, norm, out=np.zeros_like(cross), where=norm > 0)
-    arrays = [v0, e1, e2, normal]
-    if pad_to is not None:
-        if pad_to < len(v0):
-            raise ValueError(f"pad_to={pad_to} is below the mesh's {len(v0)} triangles")
-        arrays = [np.concatenate([a, np.zeros((pad_to - len(a), 3))]) for a in arrays]
-    arrays = [np.asarray(a, dtype) for a in arrays]  # the rounded values casts will see
-    face = clusters(*arrays[:3], CLUSTER).ravel()
-    rows = [np.where(face[:, None] >= 0, a[np.maximum(face, 0)], 0) for a in arrays]
-    v0, e1, e2 = (r.astype(np.float64).reshape(-1, CLUSTER, 3) for r in rows[:3])
-    corners = np.concatenate([v0, v0 + e1, v0 + e2], axis=1)  # (K, 3·CLUSTER, 3)
-    filled = (face >= 0).reshape(-1, CLUSTER)
-    mask = np.concatenate([filled] * 3, axis=1)[..., None]
-    lo = np.where(mask, corners, np.inf).min(1) - BOX_MARGIN
-    hi = np.where(mask, corners, -np.inf).max(1) + BOX_MARGIN
-    return Triangles(
-        *(jnp.asarray(r) for r in rows),
-        face=jnp.asarray(face),
-        lo=jnp.asarray(lo, dtype),
-        hi=jnp.asarray(hi, dtype),
-    )
-
-
-def stack(meshes) -> Triangles:
-    """Several meshes of one padded triangle count as one `Triangles` of arrays
-    (O, T, ...): what the rollout takes, each trial picking its object by index."""
-    counts = {m.v0.shape[0] for m in meshes}
-    if len(counts) != 1:
-        raise ValueError(f"meshes must be padded to one triangle count, got {sorted(counts)}")
-    return jax.tree.map(lambda *a: jnp.stack(a), *meshes)
 
 
 class Hit(NamedTuple):
@@ -260,51 +190,35 @@ FALLBACK_SHARE = 32
 one in this many of its rays at a time (at least 8), as many times as it takes."""
 
 
-CLUSTERED_PLATFORMS = ("cpu",)
-"""Platforms whose casts go through the clusters; elsewhere every ray tests every
-triangle. The clusters were measured on the CPU only (PERFORMANCE.md, v5); GPUs keep
-the brute force, which was measured there, until the clusters have run on one."""
-
-
-@contextlib.contextmanager
-def clustered_on(platforms: tuple[str, ...]) -> Iterator[None]:
-    """Casts traced inside take the clusters on `platforms` instead of `CLUSTERED_PLATFORMS`
-    (`lax.platform_dependent`'s names: "cpu", "cuda", "rocm"); for setting the two side
-    by side (`hgjax bench`). A program traced before, or cached by a `jit`, keeps its cast.
-    """
-    global CLUSTERED_PLATFORMS
-    saved, CLUSTERED_PLATFORMS = CLUSTERED_PLATFORMS, tuple(platforms)
-    try:
-        yield
-    finally:
-        CLUSTERED_PLATFORMS = saved
-
-
-def cast(tris: Triangles, origin: jnp.ndarray, direction: jnp.ndarray, length: jnp.ndarray) -> Hit:
+def cast(
+    tris: Triangles,
+    origin: jnp.ndarray,
+    direction: jnp.ndarray,
+    length: jnp.ndarray,
+    clustered: bool = True,
+) -> Hit:
     """First intersection of each segment origin + t·direction, 0 < t <= length.
 
     Both faces of a triangle count (a ray from inside the object hits its wall); on a
-    tie, the triangle stored first. `cast_clustered` on `CLUSTERED_PLATFORMS`, else
-    `cast_brute`: the same answer either way.
+    tie, the triangle stored first. `cast_clustered` if `clustered`, else `cast_brute`:
+    the same answer either way, at a different cost.
 
     Args:
       tris: the mesh (T triangles) in the same frame as the rays.
       origin: (R, 3) m. direction: (R, 3) unit. length: (R,) m.
+      clustered: static; through the clusters, or every ray against every triangle.
     """
-    return cast_in(_one(tris), 0, origin, direction, length)
+    return cast_in(_one(tris), 0, origin, direction, length, clustered)
 
 
-def cast_in(objects: Triangles, obj, origin, direction, length) -> Hit:
-    """`cast` against the mesh `obj` (an index) of the stack `objects` (`stack`).
+def cast_in(objects: Triangles, obj, origin, direction, length, clustered: bool = True) -> Hit:
+    """`cast` against the mesh `obj` (an index) of a stack of meshes `objects` (O, T, ...).
 
     Under `vmap` with `obj` batched and the stack not, each lane reads only what its
     cast needs of its mesh; `cast(objects[obj], ...)` would copy the whole mesh per lane
     first (on the 2-core CPU a lane pool of four objects ran 24% longer than of one).
     """
-    clustered = {platform: cast_clustered for platform in CLUSTERED_PLATFORMS}
-    return jax.lax.platform_dependent(
-        objects, obj, origin, direction, length, **clustered, default=_cast_brute
-    )
+    return (cast_clustered if clustered else _cast_brute)(objects, obj, origin, direction, length)
 
 
 @jax.custom_batching.custom_vmap
@@ -348,19 +262,27 @@ def _cast_batched(size, batched, objects, obj, origin, direction, length):
 
 
 def cast_world(
-    tris: Triangles, rot: jnp.ndarray, pos: jnp.ndarray, origin, direction, length
+    tris: Triangles,
+    rot: jnp.ndarray,
+    pos: jnp.ndarray,
+    origin,
+    direction,
+    length,
+    clustered: bool = True,
 ) -> Hit:
     """`cast` for rays in the world frame against a mesh posed at (rot (3,3), pos (3,)).
 
     The rays move into the object's frame (two vectors each) rather than the mesh into
     the world (T triangles); normals come back in the world frame.
     """
-    return cast_world_in(_one(tris), 0, rot, pos, origin, direction, length)
+    return cast_world_in(_one(tris), 0, rot, pos, origin, direction, length, clustered)
 
 
-def cast_world_in(objects: Triangles, obj, rot, pos, origin, direction, length) -> Hit:
+def cast_world_in(
+    objects: Triangles, obj, rot, pos, origin, direction, length, clustered: bool = True
+) -> Hit:
     """`cast_world` against the mesh `obj` of the stack `objects` (see `cast_in`)."""
-    local = cast_in(objects, obj, (origin - pos) @ rot, direction @ rot, length)
+    local = cast_in(objects, obj, (origin - pos) @ rot, direction @ rot, length, clustered)
     return local._replace(normal=local.normal @ rot.T)
 
 
@@ -375,8 +297,3 @@ def quat_to_mat(q: jnp.ndarray) -> jnp.ndarray:
             [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
         ]
     )
-
-
-cast_jit = jax.jit(cast)
-"""`cast`, compiled once per shape (what the tests and one-off casts use)."""
-cast_brute_jit = jax.jit(cast_brute)

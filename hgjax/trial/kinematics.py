@@ -72,11 +72,6 @@ def _points(hand: Hand, d: mjx.Data) -> jnp.ndarray:
     return jnp.concatenate([d.xpos[hand.link_body], d.site_xpos[hand.tip_site][:, None]], axis=1)
 
 
-def fingertips(hand: Hand, q: jnp.ndarray) -> jnp.ndarray:
-    """Fingertip positions (k, 3), m, at joint angles q (nq,)."""
-    return _data(hand, q).site_xpos[hand.tip_site]
-
-
 def link_points(hand: Hand, q: jnp.ndarray) -> jnp.ndarray:
     """Each finger's chain of joint centres and tip (k, 4, 3): MCP, PIP, DIP, tip."""
     return _points(hand, _data(hand, q))

@@ -5,14 +5,16 @@ Each finger is in one phase:
 * `CONVEX`, `CONCAVE`: in contact, using the force law of that curvature belief;
 * `RECOVER`: its last probe failed (no surface within reach of the approach, target out
   of reach, or a link would pass through the object); it retries with the heuristics
-  of `RECOVERY_FACTORS`, one per control step, each costing the time of its motion;
+  of `params.RECOVERY_FACTORS`, one per control step, each costing the time of its
+  motion;
 * `DONE`: the grasp is found (every finger in contact, net force and moment small);
-* `TIMEOUT`: the terminal failure state — the trial's time ran out, or recovery was
-  exhausted (the trial's outcome class says which).
+* `TIMEOUT`: the trial's time ran out;
+* `LOST`: its recovery was exhausted: the contact is lost for good, and the trial ends.
 
 A control step is `command` (what each finger does next) followed, once the probe has
 run, by `transition` (what it learned). The convex-only controller is the same machine
-with `params.switching` False: the belief never leaves convex, decided at trace time.
+whose belief never leaves convex: the trial's `switching` flag is data, so one program
+runs both controllers (`params` says why).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import jax
 import jax.numpy as jnp
 
 from hgjax.trial import controller
-from hgjax.trial.params import ControllerParams
+from hgjax.trial.params import RECOVERY_FACTORS, ControllerParams
 
 
 class Phase(enum.IntEnum):
@@ -33,13 +35,7 @@ class Phase(enum.IntEnum):
     RECOVER = 2
     DONE = 3
     TIMEOUT = 4
-
-
-RECOVERY_FACTORS = (0.5, 0.25, 0.0)
-"""Recovery attempt a retries the failed displacement scaled by RECOVERY_FACTORS[a]:
-half the step, a quarter of it, then 0 — a re-approach of the last good contact along
-its normal. After `params.recovery_attempts` of them (all three by default; 0: none, a
-failed probe loses the contact at once) the contact is lost for good."""
+    LOST = 5
 
 
 class Fingers(NamedTuple):
@@ -81,7 +77,7 @@ def command(fingers: Fingers, dx_law: jnp.ndarray) -> jnp.ndarray:
 
 
 def active(fingers: Fingers) -> jnp.ndarray:
-    """Fingers that probe this step (k,): not DONE, not TIMEOUT."""
+    """Fingers that probe this step (k,): in a law phase or RECOVER."""
     return fingers.phase <= Phase.RECOVER
 
 
@@ -94,53 +90,50 @@ def _law_phase(concave):
     return jnp.where(concave, Phase.CONCAVE, Phase.CONVEX).astype(jnp.int32)
 
 
-def _belief(concave, sigma, params: ControllerParams):
-    """The curvature update, if this controller switches.
-
-    `params.switching` is a Python bool for a controller fixed at trace time (False: the
-    CONCAVE law does not exist in the program), or a traced bool when a batch mixes
-    both controllers as data.
-    """
-    if params.switching is False:
-        return concave
-    new = controller.update_belief(concave, sigma, params)
-    return new if params.switching is True else jnp.where(params.switching, new, concave)
+def _belief(concave, sigma, switching, params: ControllerParams):
+    """The curvature update of a switching controller; a convex-only one keeps its belief."""
+    return jnp.where(switching, controller.update_belief(concave, sigma, params), concave)
 
 
-def _finger_transition(f: Fingers, touched, sigma, moved, params: ControllerParams) -> Fingers:
+def _finger_transition(
+    f: Fingers, touched, sigma, moved, switching, params: ControllerParams
+) -> Fingers:
     """One finger's transition, chosen by `lax.switch` on its phase."""
 
     def in_law(f):
-        concave = _belief(f.concave, sigma, params)
-        failed = jnp.where(params.recovery_attempts > 0, Phase.RECOVER, Phase.TIMEOUT)
+        concave = _belief(f.concave, sigma, switching, params)
+        failed = jnp.where(params.recovery_attempts > 0, Phase.RECOVER, Phase.LOST)
         lost = Fingers(failed.astype(jnp.int32), f.concave, jnp.int32(0), moved)
         kept = Fingers(_law_phase(concave), concave, jnp.int32(0), f.pending)
         return jax.tree.map(lambda a, b: jnp.where(touched, a, b), kept, lost)
 
     def recover(f):
-        concave = _belief(f.concave, sigma, params)
+        concave = _belief(f.concave, sigma, switching, params)
         back = Fingers(_law_phase(concave), concave, jnp.int32(0), jnp.zeros_like(f.pending))
         attempt = f.attempt + 1
         exhausted = attempt >= jnp.minimum(params.recovery_attempts, len(RECOVERY_FACTORS))
-        phase = jnp.where(exhausted, Phase.TIMEOUT, Phase.RECOVER).astype(jnp.int32)
+        phase = jnp.where(exhausted, Phase.LOST, Phase.RECOVER).astype(jnp.int32)
         again = Fingers(phase, f.concave, attempt, f.pending)
         return jax.tree.map(lambda a, b: jnp.where(touched, a, b), back, again)
 
     def stay(f):
         return f
 
-    return jax.lax.switch(f.phase, (in_law, in_law, recover, stay, stay), f)
+    return jax.lax.switch(f.phase, (in_law, in_law, recover, stay, stay, stay), f)
 
 
-def transition(fingers: Fingers, event: Event, params: ControllerParams) -> Fingers:
+def transition(
+    fingers: Fingers, event: Event, switching: jnp.ndarray, params: ControllerParams
+) -> Fingers:
     """Every active finger's next state after a probe.
 
     Args:
       fingers: current state of k fingers.
       event: what the probe found for each finger.
-      params: the switching flag (static) and curvature thresholds a1, a2.
+      switching: () bool, the trial's controller: switching, else convex-only.
+      params: curvature thresholds a1, a2 and `recovery_attempts`.
     """
-    step = jax.vmap(lambda f, t, s, m: _finger_transition(f, t, s, m, params))
+    step = jax.vmap(lambda f, t, s, m: _finger_transition(f, t, s, m, switching, params))
     return step(fingers, event.touched, event.sigma, event.moved)
 
 

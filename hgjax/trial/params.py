@@ -1,9 +1,11 @@
 """Parameters of the grasp-search controller, the probe and the time model.
 
-One frozen dataclass, registered as a JAX pytree whose leaves are the numbers, so a
-jitted function takes it as an ordinary argument and a sweep can vary any number
-(the step size above all) as data without a recompile. The one structural switch,
-`switching`, is static: it decides at trace time whether the `CONCAVE` law exists.
+One frozen dataclass, registered as a JAX pytree whose leaves are its numbers, so a
+jitted function takes it as an ordinary argument and a sweep varies any of them as data,
+on one compiled program. What differs between the trials of one batch is not here but in
+each trial's inputs (`rollout.TrialInputs`): the controller (`switching`) and the step
+size. Both are data, so both controllers and every step size share one program and a
+batch holds both arms of every paired trial.
 """
 
 from __future__ import annotations
@@ -15,13 +17,12 @@ import jax
 
 @dataclasses.dataclass(frozen=True)
 class ControllerParams:
-    """Everything the control law, the state machine and the probe need.
+    """Everything the control law, the state machine and the probe need that is the same
+    for every trial of a batch.
 
     Lengths are metres, times seconds, angles radians unless the name says otherwise.
     """
 
-    step_size: float = 0.004
-    """Fixed contact displacement per probe, s (m). Large values oscillate: keep it fixed."""
     beta: float = 1.0
     """Force-law coefficient β (unitless): δ_f = ±β f_n."""
     gamma: float = 30.0
@@ -54,19 +55,19 @@ class ControllerParams:
     link_margin: float = 0.001
     """Length at each link's tip end not tested against the object (m): the touching end."""
     recovery_attempts: float = 3.0
-    """How many of the recovery heuristics (`machine.RECOVERY_FACTORS`, in order) a finger
-    tries after a failed probe before its contact counts as lost; a whole number, 0–3."""
-    switching: bool = dataclasses.field(default=True, metadata=dict(static=True))
-    """Static: the switching controller (True) or the convex-only one (False)."""
+    """How many of the recovery heuristics (`RECOVERY_FACTORS`, in order) a finger tries
+    after a failed probe before its contact counts as lost; a whole number, 0–3."""
 
     def replace(self, **changes) -> ControllerParams:
         return dataclasses.replace(self, **changes)
 
 
-NUMERIC_FIELDS = tuple(
-    f.name for f in dataclasses.fields(ControllerParams) if f.name != "switching"
-)
+FIELDS = tuple(f.name for f in dataclasses.fields(ControllerParams))
 
-jax.tree_util.register_dataclass(
-    ControllerParams, data_fields=list(NUMERIC_FIELDS), meta_fields=["switching"]
-)
+jax.tree_util.register_dataclass(ControllerParams, data_fields=list(FIELDS), meta_fields=[])
+
+RECOVERY_FACTORS = (0.5, 0.25, 0.0)
+"""Recovery attempt a retries the failed displacement scaled by RECOVERY_FACTORS[a]:
+half the step, a quarter of it, then 0 — a re-approach of the last good contact along
+its normal. After `recovery_attempts` of them (all three by default; 0: none, a failed
+probe loses the contact at once) the contact is lost for good."""

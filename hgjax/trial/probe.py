@@ -9,6 +9,9 @@ where the approach began it moves back along −Δx (up to |Δx| + clearance) an
 the face beyond. The touch then has to be reachable: IK of
 the finger puts the tip on it within `ik_tol`, and no link's centre line passes
 through the object. Anything else is a failed probe and the finger stays where it was.
+
+Every function here is for one trial and takes the model first (`model.Model`): the hand,
+the stack of objects (the trial's is `pose.obj`) and how casts are made.
 """
 
 from __future__ import annotations
@@ -19,10 +22,14 @@ import jax
 import jax.numpy as jnp
 
 from hgjax.trial import geometry, kinematics
-from hgjax.trial.geometry import Triangles
-from hgjax.trial.kinematics import PITCH_WEIGHT, Hand
+from hgjax.trial.controller import safe_unit
+from hgjax.trial.kinematics import PITCH_WEIGHT
+from hgjax.trial.model import Model
 from hgjax.trial.params import ControllerParams
 from scenes.scene import APPROACH_STAGES, DOFS_PER_FINGER, open_points, open_pose
+
+TINY = 1e-12
+"""Below this length (m) a motion has no direction."""
 
 
 class Pose(NamedTuple):
@@ -30,36 +37,43 @@ class Pose(NamedTuple):
 
     rot: jnp.ndarray  # (3, 3) object-to-world rotation
     pos: jnp.ndarray  # (3,) m
-    obj: jnp.ndarray  # () int32 index into the stack of objects (`geometry.stack`)
+    obj: jnp.ndarray  # () int32 index into the model's stack of objects
+
+
+class Contact(NamedTuple):
+    """Where k fingers touch the object."""
+
+    q: jnp.ndarray  # (nq,) joint angles, rad
+    x: jnp.ndarray  # (k, 3) contact points, m
+    n: jnp.ndarray  # (k, 3) outward unit normals there (a trial keeps the sensed ones)
 
 
 class Touch(NamedTuple):
     """Result of one probe of k fingers."""
 
     ok: jnp.ndarray  # (k,) bool: touched, reachable, links clear
-    x: jnp.ndarray  # (k, 3) the new contact (the old one where not ok), m
-    n: jnp.ndarray  # (k, 3) its true outward normal (before sensing noise)
-    q: jnp.ndarray  # (nq,) joint angles; unchanged for fingers that failed
+    at: Contact  # the new contacts, the old ones where not ok; true normals (no noise)
     path: jnp.ndarray  # (k,) length of the fingertip's motion, m
     reach_failed: jnp.ndarray  # (k,) bool: a surface was found but IK or a link said no
 
 
-def _cast(objects, pose, origin, direction, length):
-    return geometry.cast_world_in(objects, pose.obj, pose.rot, pose.pos, origin, direction, length)
+def _cast(model: Model, pose: Pose, origin, direction, length) -> geometry.Hit:
+    return geometry.cast_world_in(
+        model.objects, pose.obj, pose.rot, pose.pos, origin, direction, length, model.clustered
+    )
 
 
 def _unit(v):
-    norm = jnp.linalg.norm(v, axis=-1, keepdims=True)
-    return jnp.where(norm > 1e-12, v / jnp.where(norm > 1e-12, norm, 1.0), 0.0), norm[..., 0]
+    return safe_unit(v, TINY)
 
 
-def links_clear(objects: Triangles, pose: Pose, points, params: ControllerParams):
+def links_clear(model: Model, params: ControllerParams, pose: Pose, points):
     """Per finger (k,): no link centre line (MCP→PIP→DIP→tip) passes through the object.
 
     `points` (k, 4, 3) are the fingers' `kinematics.link_points`. The last `link_margin`
     of the distal segment is left out: that end touches.
     """
-    hit = _cast(objects, pose, *_link_rays(points, params)).hit
+    hit = _cast(model, pose, *_link_rays(points, params)).hit
     return _clear(hit, points)
 
 
@@ -76,19 +90,16 @@ def _clear(hit, points):
     return ~jnp.any(hit.reshape(points.shape[0], 3), axis=1)
 
 
-def _accept(objects, pose, q, reach: kinematics.Reach, want, params):
+def _accept(model, params, pose, q, reach: kinematics.Reach, want):
     """Per-finger success of an IK `reach` for the fingers in `want`, and the new q:
     the tip on its target within `ik_tol` and the links clear; a failed finger keeps q."""
-    ok = want & (reach.err < params.ik_tol) & links_clear(objects, pose, reach.points, params)
+    ok = want & (reach.err < params.ik_tol) & links_clear(model, params, pose, reach.points)
     return ok, jnp.where(jnp.repeat(ok, DOFS_PER_FINGER), reach.q, q)
 
 
-def probe(hand: Hand, objects: Triangles, pose: Pose, q, x, n, dx, move, params: ControllerParams):
-    """Probe with the fingers in `move` (k,) from contacts x, n (k, 3) by dx (k, 3).
-
-    objects: every object a batch may hold, stacked (`geometry.stack`); the trial's is
-    `pose.obj`, as in every function here that takes them.
-    """
+def probe(model: Model, params: ControllerParams, pose: Pose, at: Contact, dx, move) -> Touch:
+    """Probe with the fingers in `move` (k,) from their contacts `at` by dx (k, 3), m."""
+    q, x, n = at
     start = x + params.clearance * n
     t_dir, t_len = _unit(dx)
     reach = jnp.full(x.shape[:1], params.approach_max, x.dtype)
@@ -97,7 +108,7 @@ def probe(hand: Hand, objects: Triangles, pose: Pose, q, x, n, dx, move, params:
     # The translation, the approach and the wrap round an edge, cast together.
     k = x.shape[0]
     hits = _cast(
-        objects,
+        model,
         pose,
         jnp.concatenate([start, start + dx, low]),
         jnp.concatenate([t_dir, -n, -t_dir]),
@@ -124,19 +135,17 @@ def probe(hand: Hand, objects: Triangles, pose: Pose, q, x, n, dx, move, params:
     path = params.clearance + jnp.where(
         first_b, blocked.dist, t_len + jnp.where(first_a, a.dist, missed)
     )
-    reach = kinematics.ik(hand, q, jnp.where(touched[:, None], x_new, x))
-    ok, q_new = _accept(objects, pose, q, reach, touched, params)
+    reach = kinematics.ik(model.hand, q, jnp.where(touched[:, None], x_new, x))
+    ok, q_new = _accept(model, params, pose, q, reach, touched)
     return Touch(
         ok=ok,
-        x=jnp.where(ok[:, None], x_new, x),
-        n=jnp.where(ok[:, None], n_new, n),
-        q=q_new,
+        at=Contact(q=q_new, x=jnp.where(ok[:, None], x_new, x), n=jnp.where(ok[:, None], n_new, n)),
         path=jnp.where(move, path, 0.0),
         reach_failed=touched & ~ok,
     )
 
 
-def first_touch(hand: Hand, objects: Triangles, pose: Pose, params: ControllerParams):
+def first_touch(model: Model, params: ControllerParams, pose: Pose) -> tuple[Touch, jnp.ndarray]:
     """Close the open hand until each fingertip meets the object.
 
     Each fingertip moves in a straight line from its open position toward the other
@@ -147,7 +156,7 @@ def first_touch(hand: Hand, objects: Triangles, pose: Pose, params: ControllerPa
     Returns a `Touch` (`ok` false for a finger that met nothing, or whose touch is out
     of reach) and whether the open hand is clear of the object.
     """
-    dtype = objects.v0.dtype
+    dtype = model.objects.v0.dtype
     q0 = jnp.asarray(open_pose(), dtype)
     open_pts = jnp.asarray(open_points(), dtype)  # (k, 4, 3)
     start = open_pts[:, -1]
@@ -156,7 +165,7 @@ def first_touch(hand: Hand, objects: Triangles, pose: Pose, params: ControllerPa
     links = _link_rays(open_pts, params)
     k = start.shape[0]
     hits = _cast(
-        objects,
+        model,
         pose,
         *(jnp.concatenate([v, w]) for v, w in zip((start, direction, length), links, strict=True)),
     )
@@ -170,11 +179,11 @@ def first_touch(hand: Hand, objects: Triangles, pose: Pose, params: ControllerPa
 
     def stage(q, waypoint):
         target, weight = waypoint
-        reach = kinematics.ik(hand, q, target, pitch, weight)
+        reach = kinematics.ik(model.hand, q, target, pitch, weight)
         return reach.q, reach
 
     _, stages = jax.lax.scan(stage, q0, (targets, weights))
     last = jax.tree.map(lambda a: a[-1], stages)
-    ok, q = _accept(objects, pose, stages.q[-2], last, hit.hit, params)
-    touch = Touch(ok=ok, x=x, n=hit.normal, q=q, path=hit.dist, reach_failed=hit.hit & ~ok)
+    ok, q = _accept(model, params, pose, stages.q[-2], last, hit.hit)
+    touch = Touch(ok=ok, at=Contact(q, x, hit.normal), path=hit.dist, reach_failed=hit.hit & ~ok)
     return touch, jnp.all(open_clear)

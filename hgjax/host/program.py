@@ -1,0 +1,173 @@
+"""The compiled program of a run: which devices, how wide a batch, one compile.
+
+How a chunk is stepped depends on the device alone (`default_chunk`, `default_lanes`,
+`clustered`); `Program` compiles the batched trial once for a chunk's shapes (with the
+lane pool, or as one batch) over one device or several, and runs every chunk on it.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from hgjax.files import cache_dir
+from hgjax.trial import pool, rollout
+from hgjax.trial.kinematics import make_hand
+from hgjax.trial.model import Model
+from scenes.triangles import padded, stack
+
+DEFAULT_CHUNK = {"cpu": 1024, "gpu": 16384}
+"""Trials per chunk and device when neither the sweep nor the command says: on a GPU a
+probe of 16,384 trials costs about 3 times one of 2,800 (H100), so bigger is faster."""
+POOL_LANES = {"cpu": (16, 16), "gpu": (512, 4096)}
+"""(fewest, most) lanes per device of the lane pool when the command does not say — on
+the CPU per core, the machine's cores shared among its devices: a chunk gets one lane
+per `POOL_MIN_CHUNK` of its trials, at most the most; with fewer lanes than the fewest
+it steps as one batch (so does a platform not listed).
+Measured (PERFORMANCE.md): on the 2-core CPU 32 lanes ran 144 concave-cube trials 2.0×
+faster than one batch (the pool compiles longer there, hence no pool below 128 trials);
+on the H100's 16-core host 200 trials ran 2.2× faster as one batch than on 32 lanes
+(XLA spreads a batch over the cores), hence lanes per core; on an H100, 16,384 trials on
+4,096 lanes 1.27× and 2,800 on 933 lanes 1.09× faster than one batch."""
+POOL_MIN_CHUNK = 4
+CLUSTERED_PLATFORMS = ("cpu",)
+"""Device platforms whose casts go through the clusters of triangles; elsewhere every ray
+tests every triangle. The clusters were measured on the CPU only (PERFORMANCE.md, v5);
+GPUs keep the brute force, which was measured there, until the clusters have run on one."""
+
+
+def clustered(platform: str) -> bool:
+    """Whether casts on a device of `platform` go through the clusters (`Model.clustered`)."""
+    return platform in CLUSTERED_PLATFORMS
+
+
+def make_model(devices, scenes, clusters: bool | None = None) -> Model:
+    """The model of a run: the hand, the scenes' meshes padded to one triangle count and
+    stacked in order, and the cast `devices` take (`clustered`, unless `clusters` says)."""
+    pad = padded(max(len(s.mesh.faces) for s in scenes))
+    objects = stack([s.triangles(pad_to=pad) for s in scenes])
+    cast = clustered(devices[0].platform) if clusters is None else clusters
+    return Model(hand=make_hand(), objects=objects, clustered=cast)
+
+
+def pool_bounds(platform: str, devices: int = 1) -> tuple[int, int]:
+    """`POOL_LANES` of a device of `platform`, one of `devices` on this machine."""
+    fewest, most = POOL_LANES.get(platform, (0, 0))
+    if platform == "cpu":
+        cores = max(1, (os.cpu_count() or 1) // devices)
+        fewest, most = fewest * cores, most * cores
+    return fewest, most
+
+
+def pool_width(platform: str, chunk: int, devices: int = 1) -> int:
+    """Lanes per device that a chunk of `chunk` trials on `devices` devices of `platform`
+    would get from `POOL_LANES`, before the floor below which it steps as one batch."""
+    return min(pool_bounds(platform, devices)[1], chunk // devices // POOL_MIN_CHUNK)
+
+
+def default_lanes(devices, chunk: int) -> int | None:
+    """Lanes of the lane pool for a chunk of `chunk` trials on `devices` when the
+    command does not say (None: step the chunk as one batch)."""
+    platform = devices[0].platform
+    per = pool_width(platform, chunk, len(devices))
+    if per < max(pool_bounds(platform, len(devices))[0], 1):
+        return None
+    return per * len(devices)
+
+
+def default_chunk(devices) -> int:
+    return DEFAULT_CHUNK.get(devices[0].platform, DEFAULT_CHUNK["cpu"]) * len(devices)
+
+
+def chunk_size(devices, wanted: int | None, trials: int) -> int:
+    """Trials per chunk: `wanted` (else `default_chunk`), at most the sweep's, rounded up
+    to a multiple of the devices."""
+    size = min(wanted or default_chunk(devices), trials)
+    return -(-size // len(devices)) * len(devices)
+
+
+def enable_compilation_cache() -> None:
+    """Keep compiled programs on disk (`cache_dir()/xla`): a rerun or a resumed run of
+    the same shapes loads its program instead of compiling it again."""
+    jax.config.update("jax_compilation_cache_dir", str(cache_dir() / "xla"))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+def batch_function(devices: list, lanes: int | None = None):
+    """The batched trial over `devices`, and how to place its arguments there.
+
+    It is fn(model, params, inputs, count): `count` (int32) is how many of the chunk's
+    trials are real, the rest padding it to the compiled size.
+    lanes: None steps every trial of a chunk at once (`rollout.batch`, padding included);
+    a number, a lane pool of that many lanes in all (`pool.pool`), shared among the
+    devices, which runs no padding.
+    One device: plain `jit`. Several: `shard_map` over a `Mesh` of the trial axis, each
+    device running its own share (its own while loop) on the replicated model.
+    """
+    if lanes is None:
+
+        def fn(model, params, inputs, count):
+            return rollout.batch(model, params, inputs)
+    else:
+        width = max(1, lanes // len(devices))
+
+        def fn(model, params, inputs, count):
+            return pool.pool(model, params, inputs, width, count=count)
+
+    if len(devices) == 1:
+        return jax.jit(fn), lambda *args: args
+    mesh = Mesh(np.asarray(devices), ("trials",))
+    trials, whole = PartitionSpec("trials"), PartitionSpec()
+
+    def share(model, params, inputs, count):
+        """A device's share: its block of the trials, and how many of them are real."""
+        size = inputs.step_size.shape[0]
+        mine = jnp.clip(count - jax.lax.axis_index("trials") * size, 0, size)
+        return fn(model, params, inputs, mine)
+
+    sharded = jax.shard_map(
+        share,
+        mesh=mesh,
+        in_specs=(whole, whole, trials, whole),
+        out_specs=trials,
+        check_vma=False,
+    )
+    rep, split = NamedSharding(mesh, whole), NamedSharding(mesh, trials)
+
+    def place(model, params, inputs, count):
+        return (
+            jax.device_put(model, rep),
+            jax.device_put(params, rep),
+            jax.device_put(inputs, split),
+            jax.device_put(count, rep),
+        )
+
+    return jax.jit(sharded), place
+
+
+class Program:
+    """One compiled batched trial for a model and a batch size (compile timed apart).
+
+    lanes: as in `batch_function`; a pool at least as wide as the chunk is one batch.
+    """
+
+    def __init__(self, devices, model, params, inputs, lanes: int | None = None):
+        t0 = time.perf_counter()
+        self.size = inputs.step_size.shape[0]
+        if lanes is not None and lanes >= self.size:
+            lanes = None
+        self.lanes = lanes
+        fn, self.place = batch_function(devices, lanes)
+        args = self.place(model, params, inputs, jnp.int32(self.size))
+        self.compiled = fn.lower(*args).compile()
+        self.compile_s = time.perf_counter() - t0
+
+    def __call__(self, model, params, inputs, count: int | None = None) -> rollout.Result:
+        """Results of the chunk `inputs`, whose first `count` trials are real (default all)."""
+        count = jnp.int32(self.size if count is None else count)
+        return jax.block_until_ready(self.compiled(*self.place(model, params, inputs, count)))

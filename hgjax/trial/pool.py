@@ -1,0 +1,120 @@
+"""The lane pool: N trials stepped on L lanes, a lane whose trial ends taking the next.
+
+`rollout.batch` steps every lane of a batch until its slowest trial ends; on a device
+whose cost grows with the lanes (a CPU, a GPU at large batch) the finished ones are paid
+for. A pool steps L lanes `segment` probes at a time; after each segment, once
+`REFILL_FRACTION` of the lanes are free, the finished trials' results are written out and
+the free lanes start the next trials of the queue (their first touch). Each trial still
+goes `init`, then `step` until it ends, exactly as in `rollout.simulate`, so the results
+are those of `rollout.batch`.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from hgjax.names import Outcome
+from hgjax.trial.model import Model
+from hgjax.trial.params import ControllerParams
+from hgjax.trial.rollout import Result, Trial, TrialInputs, init, result, running, step
+
+SEGMENT = 16
+"""Probes a `pool` steps between looks at which lanes are free."""
+REFILL_FRACTION = 0.25
+"""A `pool` refills its lanes once at least this share of them is free (or none runs)."""
+
+
+def _empty_lanes(model, params, inputs, lanes: int) -> Trial:
+    """`lanes` Trial states holding no trial (ended DONE, so never stepped)."""
+    one = jax.tree.map(lambda a: a[0], inputs)
+    shape = jax.eval_shape(init, model, params, one)
+
+    def zeros(a):
+        if jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key):
+            data = jax.eval_shape(jax.random.key_data, a)
+            return jax.random.wrap_key_data(jnp.zeros((lanes,) + data.shape, data.dtype))
+        return jnp.zeros((lanes,) + a.shape, a.dtype)
+
+    s = jax.tree.map(zeros, shape)
+    return s._replace(outcome=jnp.full(lanes, Outcome.DONE, jnp.int32))
+
+
+def pool(
+    model: Model,
+    params: ControllerParams,
+    inputs: TrialInputs,
+    lanes: int,
+    segment: int = SEGMENT,
+    count: jnp.ndarray | int | None = None,
+) -> Result:
+    """`rollout.batch` of the N trials of `inputs` stepped on `lanes` lanes.
+
+    count: how many of the N trials to run (may be traced; default all): the first
+    `count`, the rest being padding that fills a compiled size. Their rows of the result
+    are zeros.
+    """
+    n = inputs.step_size.shape[0]
+    count = jnp.int32(n) if count is None else jnp.clip(count, 0, n).astype(jnp.int32)
+    advance = jax.vmap(lambda i, s: step(model, params, i, s))
+    start = jax.vmap(lambda i: init(model, params, i))
+    finish = jax.vmap(result)
+    take = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)  # noqa: E731
+    s0 = _empty_lanes(model, params, inputs, lanes)
+    out = jax.tree.map(
+        lambda a: jnp.zeros((n,) + a.shape[1:], a.dtype),
+        jax.eval_shape(finish, take(inputs, jnp.zeros(lanes, jnp.int32)), s0),
+    )
+
+    def write(out, s, trial, which):
+        """Results of the lanes in `which` into their trials' rows of `out`."""
+        res = finish(take(inputs, jnp.maximum(trial, 0)), s)
+        rows = jnp.where(which & (trial >= 0), trial, n)  # row n: dropped
+        return jax.tree.map(lambda o, r: o.at[rows].set(r, mode="drop"), out, res)
+
+    def refill(carry):
+        s, trial, queued, out = carry
+        free = ~running(s)
+        out = write(out, s, trial, free)
+        cand = queued + jnp.cumsum(free, dtype=jnp.int32) - 1
+        new = free & (cand < count)
+        trial = jnp.where(new, cand, jnp.where(free, -1, trial))
+        fresh = start(take(inputs, jnp.maximum(trial, 0)))
+        s = _where_lanes(new, fresh, s)
+        return s, trial, jnp.minimum(queued + jnp.sum(free, dtype=jnp.int32), count), out
+
+    def run_segment(s, trial):
+        def body(c):
+            s, k = c
+            live = running(s)
+            moved = advance(take(inputs, jnp.maximum(trial, 0)), s)
+            return _where_lanes(live, moved, s), k + 1
+
+        def more(c):
+            return (c[1] < segment) & jnp.any(running(c[0]))
+
+        return jax.lax.while_loop(more, body, (s, jnp.int32(0)))[0]
+
+    def body(carry):
+        s, trial, queued, out = carry
+        free = ~running(s)
+        need = (queued < count) & ((jnp.mean(free) >= REFILL_FRACTION) | jnp.all(free))
+        s, trial, queued, out = jax.lax.cond(need, refill, lambda c: c, (s, trial, queued, out))
+        return run_segment(s, trial), trial, queued, out
+
+    def more(carry):
+        s, _, queued, _ = carry
+        return (queued < count) | jnp.any(running(s))
+
+    carry = (s0, jnp.full(lanes, -1, jnp.int32), jnp.int32(0), out)
+    s, trial, _, out = jax.lax.while_loop(more, body, carry)
+    return write(out, s, trial, jnp.ones(lanes, bool))
+
+
+def _where_lanes(mask, a, b):
+    """Per lane (mask (L,)), the lane of pytree a where mask holds, else that of b."""
+
+    def pick(x, y):
+        return jnp.where(mask.reshape(mask.shape + (1,) * (x.ndim - 1)), x, y)
+
+    return jax.tree.map(pick, a, b)

@@ -3,7 +3,8 @@
 It holds the sweep it was made from (`sweep.toml`), one parquet file per finished chunk
 (`chunks/`), and, once every trial is in, `trials.parquet` and `run.json` (the report's
 files are `hgjax.analysis.report`'s). Every file is written atomically. A directory
-holding another sweep is refused.
+holding another sweep is refused if any of its trials finished; one in which none did
+holds nothing to protect and is taken over.
 """
 
 from __future__ import annotations
@@ -35,15 +36,15 @@ def claim(out: Path, sweep: Sweep) -> Path:
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise UserError(f"{out}: --out must be a directory, and this is a file")
-    out.mkdir(parents=True, exist_ok=True)
     saved = out / SWEEP
-    if saved.exists():
-        if saved.read_text() != sweep.text:
+    if saved.is_file() and saved.read_text() != sweep.text:
+        if _chunk_files(out) or (out / TABLE).exists():
             raise UserError(
                 f"{out}: this directory holds a run of a different sweep ({saved}); "
                 "use another --out or remove it"
             )
-    else:
+    out.mkdir(parents=True, exist_ok=True)
+    if not (saved.is_file() and saved.read_text() == sweep.text):
         atomic_write(saved, lambda p: p.write_text(sweep.text))
     (out / CHUNKS).mkdir(exist_ok=True)
     return out

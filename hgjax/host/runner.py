@@ -1,8 +1,8 @@
 """Running a sweep: chunks of trials through one compiled program, saved as they finish.
 
-`run_sweep` is the story of a run. The run directory keeps what each chunk finished, so
-a rerun of the same command runs only the trials that have no chunk yet (`rundir`);
-every object of the
+`run_sweep` is the story of a run. The sweep is checked before anything is written
+(`checks`); the run directory keeps what each chunk finished, so a rerun of the same
+command runs only the trials that have no chunk yet (`rundir`); every object of the
 sweep goes to the program in one stack and every chunk is padded to one batch size, so
 the whole sweep runs on one compiled program per process (`program`), and a chunk mixes
 objects. Each trial's result depends on its own inputs alone, so chunking, batch size,
@@ -19,12 +19,11 @@ import jax
 import numpy as np
 import pandas as pd
 
-from hgjax.host import columns, program, rundir
-from hgjax.host.sweep import Sweep, expand
+from hgjax.host import checks, columns, program, rundir
+from hgjax.host.sweep import Sweep
 from hgjax.host.workers import Workers
 from hgjax.trial import rollout
 from hgjax.trial.params import ControllerParams
-from scenes.scene import build_scene
 
 
 def run_sweep(
@@ -53,17 +52,18 @@ def run_sweep(
         Started before the run, their imports overlap its compile and trials.
 
     Raises:
-      UserError: a mesh does not load, or `out` holds another run.
+      UserError: the sweep cannot run (`checks`), or `out` holds another run.
     """
     t_start = time.perf_counter()
     program.enable_compilation_cache()
-    out = rundir.claim(out, sweep)
-    trials = expand(sweep)
+    trials = checks.trials_of(sweep)
+    scenes = checks.scenes_of(sweep, trials)
+    out = rundir.claim(out, sweep)  # the first write: the checks have passed
     done = rundir.finished_ids(out)
     devices = jax.local_devices()
     print(f"devices: {len(devices)} ({devices[0].platform})", flush=True)
     keys = columns.object_keys(trials)
-    model = program.make_model(devices, [build_scene(*key) for key in keys])
+    model = program.make_model(devices, [scenes[key] for key in keys])
     size = program.chunk_size(devices, chunk_size or sweep.chunk_size, len(trials))
     index, count = process
     # Every process (and every rerun) cuts the same chunks and skips those all done.

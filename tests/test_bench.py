@@ -14,6 +14,9 @@ from hgjax.host.program import default_lanes
 
 
 def test_the_bench_runs_every_cpu_path_on_the_same_trials(tmp_path, capsys):
+    """Two real trials through every CPU path: each row runs both and says so; the
+    references have no compile; the serial code on every core is the serial code, and
+    hgjax's two CPU programs (one batch, the lane pool) end each trial alike."""
     out = tmp_path / "bench.json"
     args = argparse.Namespace(quick=False, trials=2, scaling=False, json=str(out))
     assert bench.main(args) == 0
@@ -22,15 +25,36 @@ def test_the_bench_runs_every_cpu_path_on_the_same_trials(tmp_path, capsys):
     assert names[0] == "serial NumPy + MuJoCo C (1 core)"
     assert names[1].startswith("same, multiprocessing")
     assert names[2:4] == ["hgjax, CPU, one batch", "hgjax, CPU, 1-lane pool"]
-    serial = paths[0]["trials_per_s"]
     for p in paths:
         assert p["trials"] == 2 and p["trials_per_s"] > 0 and p["probes_per_s"] > 0
-        assert np.isclose(p["ratio_to_serial"], p["trials_per_s"] / serial)
-        assert p["agreement"] in (0.0, 0.5, 1.0)
-        assert (p["compile_s"] is None) == (not p["path"].startswith("hgjax"))
-    assert paths[0]["agreement"] == 1.0
+        assert (p["compile_s"] is None) == (p["platform"] is None)
+    assert [p["agreement"] for p in paths[:2]] == [1.0, 1.0]
+    assert paths[2]["agreement"] == paths[3]["agreement"]
+    assert paths[2]["cast"] == paths[3]["cast"] == bench.CAST_NAMES[True]  # the CPU's
     printed = capsys.readouterr().out
     assert all(name in printed for name in names)
+
+
+def _row(path, outcomes, wall_s, platform=None):
+    table = pd.DataFrame({"outcome": outcomes, "n_probes": 10}, index=range(len(outcomes)))
+    return bench.Row(path, platform, table, wall_s, None if platform is None else 1.0, 1.0)
+
+
+def test_each_row_is_compared_with_the_serial_reference_on_the_trials_they_share():
+    """Rates from the trials and the wall time, ratios to the serial row (the first) and
+    to the all-cores row (the second), agreement on the shared trial ids only."""
+    serial = _row("serial", ["done", "done", "lost_contact", "done"], 4.0)  # 1 trial/s
+    cores = _row("cores", ["done", "done", "lost_contact", "done"], 1.0)  # 4 trials/s
+    gpu = _row("gpu", ["done", "timeout_cycling"], 0.25, "gpu")  # 8 trials/s, ids 0-1
+    gpu.table.index = [1, 2]  # shares trials 1 (done: agrees) and 2 (lost: does not)
+    bench.compare([serial, cores, gpu])
+    assert (serial.trials_per_s, cores.trials_per_s, gpu.trials_per_s) == (1.0, 4.0, 8.0)
+    assert gpu.probes_per_s == 80.0
+    assert (gpu.ratio_to_serial, gpu.ratio_to_all_cores) == (8.0, 2.0)
+    assert (cores.ratio_to_serial, cores.ratio_to_all_cores) == (4.0, 1.0)
+    assert (serial.agreement, cores.agreement, gpu.agreement) == (1.0, 1.0, 0.5)
+    summary = gpu.summary()
+    assert "table" not in summary and summary["trials"] == 2 and summary["platform"] == "gpu"
 
 
 def test_scaling_runs_each_batch_as_the_runner_would_and_finer_meshes(monkeypatch, capsys):

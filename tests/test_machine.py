@@ -162,17 +162,27 @@ def test_failed_probe_enters_recover_with_the_move_pending(concave, sigma):
     np.testing.assert_array_equal(f.pending, MOVE)
 
 
-def test_recovery_ladder_half_quarter_zero_then_lost():
+def test_recovery_retries_the_failed_move_shorter_each_time_then_loses_the_contact():
+    """SPEC §2's heuristics, as the defaults run them: after a failed probe a finger
+    retries the move that failed, along it, first with half the step, each retry shorter
+    than the last and the last a re-approach of its last good contact (no move), one a
+    control step; when they are spent its contact is lost and it moves no more."""
     f = TRANSITION(_fingers(Phase.CONVEX), _event(False, 0.0, MOVE), True, PARAMS)
     law_dx = np.full((K, 3), 9.0)  # ignored in RECOVER
-    for a, factor in enumerate(RECOVERY_FACTORS):
-        np.testing.assert_array_equal(f.phase, Phase.RECOVER)
-        np.testing.assert_array_equal(f.attempt, a)
-        cmd = COMMAND(f, law_dx)
-        np.testing.assert_array_equal(cmd, factor * MOVE, err_msg=f"attempt {a}")
+    scales = []
+    while np.all(np.asarray(f.phase) == Phase.RECOVER) and len(scales) < 10:
+        np.testing.assert_array_equal(f.attempt, len(scales))
+        cmd = np.asarray(COMMAND(f, law_dx))
+        scale = (cmd * MOVE).sum(-1) / (MOVE * MOVE).sum(-1)
+        np.testing.assert_allclose(cmd, scale[:, None] * MOVE, err_msg="along the failed move")
+        scales.append(scale)
         f = TRANSITION(f, _event(False, 0.0, cmd), True, PARAMS)
         np.testing.assert_array_equal(f.pending, MOVE, err_msg="the failed move is kept")
-    assert RECOVERY_FACTORS == (0.5, 0.25, 0.0)
+    scales = np.array(scales)  # (attempts, K)
+    assert len(scales) == PARAMS.recovery_attempts, scales
+    np.testing.assert_array_equal(scales[0], 0.5)  # half the step
+    assert np.all(np.diff(scales, axis=0) < 0), scales  # each retry shorter
+    np.testing.assert_array_equal(scales[-1], 0.0)  # the re-approach
     np.testing.assert_array_equal(f.phase, Phase.LOST)
     np.testing.assert_array_equal(COMMAND(f, law_dx), 0.0)
 

@@ -30,7 +30,6 @@ from hgjax.host import program
 from hgjax.host.columns import result_columns, trial_inputs
 from hgjax.host.sweep import Experiment, expand, load_sweep, metres
 from hgjax.host.workers import one_thread
-from hgjax.names import SWITCHING
 from hgjax.trial import geometry
 from hgjax.trial.kinematics import make_hand
 from hgjax.trial.model import Model
@@ -95,7 +94,7 @@ def _serial_worker(rows: list[dict]) -> list[tuple[int, str, int]]:
             quat,
             [r["pos_x"], r["pos_y"], r["pos_z"]],
             metres(r["step_size_mm"]),
-            r["controller"] == SWITCHING,
+            r["controller"],
             r["seed"],
             _WORKER["params"],
             _WORKER["hand"],

@@ -1,5 +1,6 @@
 """The per-finger state machine (SPEC §2): JAX against the NumPy `law.Finger`,
-step for step, and the transitions one by one."""
+step for step, and the transitions one by one. The machine knows no law: the
+controllers' beliefs are `test_laws`'s."""
 
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ PARAMS = ControllerParams()
 K = 2
 
 COMMAND = jax.jit(machine.command)
-TRANSITION = jax.jit(machine.transition)  # `switching` is data: one compile for both
+TRANSITION = jax.jit(machine.transition)
 FINISH = jax.jit(machine.finish)
 
 
@@ -28,22 +29,20 @@ FINISH = jax.jit(machine.finish)
 # Helpers.
 
 
-def _fingers(phase, concave=False, attempt=0, pending=None) -> Fingers:
+def _fingers(phase, attempt=0, pending=None) -> Fingers:
     """A state of K fingers from per-finger values (scalars broadcast)."""
     pending = np.zeros((K, 3)) if pending is None else np.asarray(pending, float)
     return Fingers(
         phase=jnp.asarray(np.broadcast_to(np.asarray(phase), (K,)), jnp.int32),
-        concave=jnp.asarray(np.broadcast_to(np.asarray(concave), (K,)), bool),
         attempt=jnp.asarray(np.broadcast_to(np.asarray(attempt), (K,)), jnp.int32),
         pending=jnp.asarray(np.broadcast_to(pending, (K, 3)), jnp.float64),
     )
 
 
-def _event(touched, sigma=0.0, moved=None) -> Event:
+def _event(touched, moved=None) -> Event:
     moved = np.zeros((K, 3)) if moved is None else np.asarray(moved, float)
     return Event(
         touched=jnp.asarray(np.broadcast_to(np.asarray(touched), (K,)), bool),
-        sigma=jnp.asarray(np.broadcast_to(np.asarray(sigma, float), (K,))),
         moved=jnp.asarray(np.broadcast_to(moved, (K, 3))),
     )
 
@@ -51,7 +50,6 @@ def _event(touched, sigma=0.0, moved=None) -> Event:
 def _reference_state(fingers: list[law.Finger]) -> Fingers:
     return Fingers(
         phase=np.array([int(f.phase) for f in fingers], np.int32),
-        concave=np.array([f.concave for f in fingers], bool),
         attempt=np.array([f.attempt for f in fingers], np.int32),
         pending=np.array([f.pending for f in fingers], float),
     )
@@ -70,20 +68,12 @@ def _reference_finish(fingers: list[law.Finger], done: bool, timed_out: bool) ->
 
 def _assert_state(got: Fingers, expected: Fingers, name: str) -> None:
     assert got.phase.dtype == jnp.int32 and got.attempt.dtype == jnp.int32, name
-    assert got.concave.dtype == jnp.bool_, name
     assert_tree_close(got, expected, name)  # exact: no arithmetic but ×0.5, ×0.25, ×0
 
 
 # --------------------------------------------------------------------------------------
 # Random event sequences.
 
-_EDGES = [
-    v for a in (PARAMS.a1, PARAMS.a2) for v in (a, -a, np.nextafter(a, 1), -np.nextafter(a, 1))
-]
-SIGMAS = st.one_of(
-    st.sampled_from([0.0, *_EDGES]),
-    st.floats(-1e-3, 1e-3, allow_nan=False, allow_subnormal=False),
-)
 # Zero or at least 1e-9 in size: ×0.25 of a tiny float would be a subnormal, which XLA
 # on CPU flushes to zero.
 COMPONENT = st.one_of(st.just(0.0), st.floats(1e-9, 0.01), st.floats(-0.01, -1e-9))
@@ -91,7 +81,7 @@ COMPONENT = st.one_of(st.just(0.0), st.floats(1e-9, 0.01), st.floats(-0.01, -1e-
 
 @st.composite
 def episodes(draw):
-    """1–30 steps of (dx_law, touched, σ, end) for K fingers.
+    """1–30 steps of (dx_law, touched, end) for K fingers.
 
     Each episode has its own touch rate, so that long runs of failed probes (the whole
     recovery ladder into LOST) and long runs of touches both occur. `end` is the
@@ -102,47 +92,36 @@ def episodes(draw):
     for _ in range(draw(st.integers(1, 30))):
         dx_law = np.array([[draw(COMPONENT) for _ in range(3)] for _ in range(K)])
         touched = np.array([draw(st.integers(0, 9)) < touch_rate for _ in range(K)])
-        sigma = np.array([draw(SIGMAS) for _ in range(K)])
         end = draw(st.sampled_from(["none"] * 12 + ["done", "timeout", "both"]))
-        steps.append((dx_law, touched, sigma, end))
+        steps.append((dx_law, touched, end))
     return steps
 
 
-def _run_both(steps, switching, params):
-    """Step the JAX machine and reference fingers together, comparing after each call.
-
-    Returns the phases seen by the JAX machine, (steps, K).
-    """
+def _run_both(steps, params):
+    """Step the JAX machine and reference fingers together, comparing after each call."""
     fingers = machine.init(K, jnp.float64)
     refs = [law.Finger() for _ in range(K)]
     _assert_state(fingers, _reference_state(refs), "init")
-    phases = []
-    for t, (dx_law, touched, sigma, end) in enumerate(steps):
+    for t, (dx_law, touched, end) in enumerate(steps):
         cmd = COMMAND(fingers, dx_law)
         ref_cmd = np.array([f.command(dx_law[i]) for i, f in enumerate(refs)])
         assert_tree_close(cmd, ref_cmd, f"step {t}: command")
-        event = Event(touched=touched, sigma=sigma, moved=cmd)
-        fingers = TRANSITION(fingers, event, switching, params)
+        fingers = TRANSITION(fingers, Event(touched=touched, moved=cmd), params)
         for i, f in enumerate(refs):
-            f.transition(bool(touched[i]), float(sigma[i]), ref_cmd[i], switching, params)
+            f.transition(bool(touched[i]), ref_cmd[i], params)
         _assert_state(fingers, _reference_state(refs), f"step {t}: transition")
         done, timed_out = end in ("done", "both"), end in ("timeout", "both")
         fingers = FINISH(fingers, jnp.asarray(done), jnp.asarray(timed_out))
         _reference_finish(refs, done, timed_out)
         _assert_state(fingers, _reference_state(refs), f"step {t}: finish({end})")
-        phases.append(np.asarray(fingers.phase))
-    return np.array(phases)
+        assert not np.any(np.asarray(fingers.phase) == Phase.CONCAVE), "the machine knows no law"
 
 
 @pytest.mark.parametrize("attempts", [3, 1, 0])
-@pytest.mark.parametrize("switching", [True, False], ids=["switching", "convex"])
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(steps=episodes())
-def test_machine_matches_reference(switching, attempts, steps):
-    params = PARAMS.replace(recovery_attempts=float(attempts))
-    phases = _run_both(steps, switching, params)
-    if not switching:
-        assert not np.any(phases == Phase.CONCAVE)
+def test_machine_matches_reference(attempts, steps):
+    _run_both(steps, PARAMS.replace(recovery_attempts=float(attempts)))
 
 
 # --------------------------------------------------------------------------------------
@@ -151,13 +130,9 @@ def test_machine_matches_reference(switching, attempts, steps):
 MOVE = np.array([[0.004, 0.0, 0.0], [0.0, -0.003, 0.002]])
 
 
-@pytest.mark.parametrize("concave", [False, True])
-@pytest.mark.parametrize("sigma", [0.0, -1e-3, 1e-3])
-def test_failed_probe_enters_recover_with_the_move_pending(concave, sigma):
-    phase = Phase.CONCAVE if concave else Phase.CONVEX
-    f = TRANSITION(_fingers(phase, concave), _event(False, sigma, MOVE), True, PARAMS)
+def test_failed_probe_enters_recover_with_the_move_pending():
+    f = TRANSITION(_fingers(Phase.CONVEX), _event(False, MOVE), PARAMS)
     np.testing.assert_array_equal(f.phase, Phase.RECOVER)
-    np.testing.assert_array_equal(f.concave, concave)  # the failed touch teaches nothing
     np.testing.assert_array_equal(f.attempt, 0)
     np.testing.assert_array_equal(f.pending, MOVE)
 
@@ -167,7 +142,7 @@ def test_recovery_retries_the_failed_move_shorter_each_time_then_loses_the_conta
     retries the move that failed, along it, first with half the step, each retry shorter
     than the last and the last a re-approach of its last good contact (no move), one a
     control step; when they are spent its contact is lost and it moves no more."""
-    f = TRANSITION(_fingers(Phase.CONVEX), _event(False, 0.0, MOVE), True, PARAMS)
+    f = TRANSITION(_fingers(Phase.CONVEX), _event(False, MOVE), PARAMS)
     law_dx = np.full((K, 3), 9.0)  # ignored in RECOVER
     scales = []
     while np.all(np.asarray(f.phase) == Phase.RECOVER) and len(scales) < 10:
@@ -176,7 +151,7 @@ def test_recovery_retries_the_failed_move_shorter_each_time_then_loses_the_conta
         scale = (cmd * MOVE).sum(-1) / (MOVE * MOVE).sum(-1)
         np.testing.assert_allclose(cmd, scale[:, None] * MOVE, err_msg="along the failed move")
         scales.append(scale)
-        f = TRANSITION(f, _event(False, 0.0, cmd), True, PARAMS)
+        f = TRANSITION(f, _event(False, cmd), PARAMS)
         np.testing.assert_array_equal(f.pending, MOVE, err_msg="the failed move is kept")
     scales = np.array(scales)  # (attempts, K)
     assert len(scales) == PARAMS.recovery_attempts, scales
@@ -192,52 +167,42 @@ def test_fewer_recovery_attempts_lose_the_contact_sooner(attempts):
     """`recovery_attempts` n: n retries (the first n factors), then the contact is lost;
     with 0 a failed probe loses it at once."""
     params = PARAMS.replace(recovery_attempts=float(attempts))
-    f = TRANSITION(_fingers(Phase.CONVEX), _event(False, 0.0, MOVE), True, params)
+    f = TRANSITION(_fingers(Phase.CONVEX), _event(False, MOVE), params)
     law = np.full((K, 3), 9.0)
     for a in range(attempts):
         np.testing.assert_array_equal(f.phase, Phase.RECOVER)
         cmd = COMMAND(f, law)
         np.testing.assert_array_equal(cmd, RECOVERY_FACTORS[a] * MOVE, err_msg=f"attempt {a}")
-        f = TRANSITION(f, _event(False, 0.0, cmd), True, params)
+        f = TRANSITION(f, _event(False, cmd), params)
     np.testing.assert_array_equal(f.phase, Phase.LOST)
 
 
 @pytest.mark.parametrize("attempt", range(len(RECOVERY_FACTORS)))
-@pytest.mark.parametrize(
-    "concave, sigma, phase",
-    [
-        (False, 0.0, Phase.CONVEX),
-        (True, 0.0, Phase.CONCAVE),  # back to the law it was using
-        (True, -1e-3, Phase.CONVEX),  # the regained touch updates the belief
-        (False, 1e-3, Phase.CONCAVE),
-    ],
-)
-def test_recover_touch_returns_to_the_law_of_its_belief(attempt, concave, sigma, phase):
-    start = _fingers(Phase.RECOVER, concave, attempt, MOVE)
-    f = TRANSITION(start, _event(True, sigma, 0.5 * MOVE), True, PARAMS)
-    np.testing.assert_array_equal(f.phase, phase)
-    np.testing.assert_array_equal(f.concave, phase == Phase.CONCAVE)
+def test_recover_touch_returns_to_contact(attempt):
+    """A regained touch puts the finger back in contact: the controller's displacements
+    run again (its belief is its own: `test_laws`)."""
+    start = _fingers(Phase.RECOVER, attempt, MOVE)
+    f = TRANSITION(start, _event(True, 0.5 * MOVE), PARAMS)
+    np.testing.assert_array_equal(f.phase, Phase.CONVEX)
     np.testing.assert_array_equal(f.attempt, 0)
     np.testing.assert_array_equal(f.pending, 0.0)
 
 
 @pytest.mark.parametrize("phase", [Phase.DONE, Phase.TIMEOUT, Phase.LOST])
 @pytest.mark.parametrize("touched", [False, True])
-@pytest.mark.parametrize("switching", [True, False], ids=["switching", "convex"])
-def test_terminal_phases_stay(phase, touched, switching):
-    start = _fingers(phase, [False, True], [0, 3], MOVE)
-    for sigma in (0.0, -1e-3, 1e-3):
-        f = TRANSITION(start, _event(touched, sigma, MOVE * 2), switching, PARAMS)
-        assert_tree_close(f, start, f"{phase.name} σ={sigma}")
-        np.testing.assert_array_equal(COMMAND(f, MOVE), 0.0)
-        for done, timed_out in ((True, False), (False, True), (True, True)):
-            ended = FINISH(f, jnp.asarray(done), jnp.asarray(timed_out))
-            assert_tree_close(ended, start, f"{phase.name} finish")
+def test_terminal_phases_stay(phase, touched):
+    start = _fingers(phase, [0, 3], MOVE)
+    f = TRANSITION(start, _event(touched, MOVE * 2), PARAMS)
+    assert_tree_close(f, start, phase.name)
+    np.testing.assert_array_equal(COMMAND(f, MOVE), 0.0)
+    for done, timed_out in ((True, False), (False, True), (True, True)):
+        ended = FINISH(f, jnp.asarray(done), jnp.asarray(timed_out))
+        assert_tree_close(ended, start, f"{phase.name} finish")
 
 
 @pytest.mark.parametrize("phase", [Phase.CONVEX, Phase.CONCAVE, Phase.RECOVER])
 def test_finish_ends_every_searching_finger(phase):
-    start = _fingers(phase, phase == Phase.CONCAVE, 0, MOVE)
+    start = _fingers(phase, 0, MOVE)
     for done, timed_out, end in (
         (True, False, Phase.DONE),
         (False, True, Phase.TIMEOUT),
@@ -257,48 +222,9 @@ def test_law_command_passes_the_law_through():
     np.testing.assert_array_equal(COMMAND(mixed, dx), [dx[0], [0.0, 0.0, 0.0]])
 
 
-@settings(max_examples=60, deadline=None)
-@given(steps=episodes())
-def test_convex_only_never_believes_concave(steps):
-    """With `switching` False no σ, however large, makes a finger CONCAVE."""
-    f = machine.init(K, jnp.float64)
-    for dx_law, touched, _, _ in steps:
-        sigma = np.full(K, 1.0)  # far above a2
-        f = TRANSITION(f, Event(touched, sigma, COMMAND(f, dx_law)), False, PARAMS)
-        assert not np.any(np.asarray(f.phase) == Phase.CONCAVE)
-        assert not np.any(np.asarray(f.concave))
-
-
-def test_switching_believes_concave_above_a2_only():
-    f = machine.init(K, jnp.float64)
-    a2 = PARAMS.a2
-    f = TRANSITION(f, _event(True, [a2, np.nextafter(a2, 1)]), True, PARAMS)
-    np.testing.assert_array_equal(f.phase, [Phase.CONVEX, Phase.CONCAVE])
-    a1 = PARAMS.a1
-    f = TRANSITION(f, _event(True, [-np.nextafter(a1, 1), -a1]), True, PARAMS)
-    np.testing.assert_array_equal(f.phase, [Phase.CONVEX, Phase.CONCAVE])
-
-
-@pytest.mark.parametrize("switching", [True, False])
-def test_a_batch_of_both_controllers_gives_each_its_own_transition(switching):
-    """The controller is data: batched next to the other controller, each trial's
-    transition is the one it has alone, and only the switching one learns concave."""
-    start = _fingers([Phase.CONVEX, Phase.CONCAVE], [False, True])
-    ev = _event(True, [1e-3, -1e-3])
-    expected = TRANSITION(start, ev, switching, PARAMS)
-    mixed = jax.jit(jax.vmap(machine.transition, in_axes=(None, None, 0, None)))
-    batch = mixed(start, ev, jnp.array([switching, not switching]), PARAMS)
-    assert_tree_close(jax.tree.map(lambda a: a[0], batch), expected, "vmapped switching")
-    other = TRANSITION(start, ev, not switching, PARAMS)
-    assert_tree_close(jax.tree.map(lambda a: a[1], batch), other, "vmapped other")
-    learned = np.asarray(expected.concave)
-    np.testing.assert_array_equal(learned, [True, False] if switching else [False, True])
-
-
 def test_init():
     f = machine.init(3, jnp.float32)
     np.testing.assert_array_equal(f.phase, Phase.CONVEX)
-    np.testing.assert_array_equal(f.concave, False)
     np.testing.assert_array_equal(f.attempt, 0)
     assert f.pending.shape == (3, 3) and f.pending.dtype == jnp.float32
 
@@ -310,13 +236,11 @@ def test_init():
 def _random_batch(rng, batch):
     fingers = Fingers(
         phase=jnp.asarray(rng.integers(0, len(Phase), (batch, K)), jnp.int32),
-        concave=jnp.asarray(rng.random((batch, K)) < 0.5),
         attempt=jnp.asarray(rng.integers(0, 3, (batch, K)), jnp.int32),
         pending=jnp.asarray(rng.normal(size=(batch, K, 3)) * 1e-3),
     )
     event = Event(
         touched=jnp.asarray(rng.random((batch, K)) < 0.5),
-        sigma=jnp.asarray(rng.normal(size=(batch, K)) * 1e-4),
         moved=jnp.asarray(rng.normal(size=(batch, K, 3)) * 1e-3),
     )
     return fingers, event
@@ -327,15 +251,13 @@ def test_jitted_transition_compiles_once():
 
     def per_trial(fingers, event, params):
         traces.append(None)
-        return machine.transition(fingers, event, True, params)
+        return machine.transition(fingers, event, params)
 
     jitted = jax.jit(per_trial)
     rng = np.random.default_rng(0)
     for _ in range(4):
         fingers, event = jax.tree.map(lambda a: a[0], _random_batch(rng, 1))
-        params = PARAMS.replace(
-            a1=float(rng.uniform(1e-6, 1e-4)), a2=float(rng.uniform(1e-6, 1e-4))
-        )
+        params = PARAMS.replace(recovery_attempts=float(rng.integers(0, 4)))
         jax.block_until_ready(jitted(fingers, event, params))
     assert len(traces) == 1
     assert jitted._cache_size() == 1
@@ -346,7 +268,7 @@ def test_jitted_vmapped_transition_traces_once_per_batch_size():
 
     def per_trial(fingers, event):
         traces.append(None)
-        return machine.transition(fingers, event, True, PARAMS)
+        return machine.transition(fingers, event, PARAMS)
 
     batched = jax.jit(jax.vmap(per_trial))
     rng = np.random.default_rng(1)

@@ -44,7 +44,7 @@ def _inputs(quat, steps, switching, obj, seeds=None):
         quat=jnp.asarray(quat),
         pos=jnp.zeros((n, 3)),
         step_size=jnp.asarray(steps, float),
-        switching=jnp.asarray(switching),
+        controller=jnp.asarray(switching, jnp.int32),  # 0 convex, 1 switching
         seed=jnp.asarray(seed_words(np.arange(n) if seeds is None else seeds)),
         obj=jnp.asarray(np.broadcast_to(obj, n), jnp.int32),
     )
@@ -77,10 +77,8 @@ def test_whole_trials_match_the_serial_reference(model, name):
     res, rec = TRACE(model, PARAMS, _inputs(quat, steps, switching, OBJECTS.index(name)))
     hand_c = serial.SerialHand(scene)
     for i in range(n):
-        ref = serial.simulate(
-            scene, quat[i], np.zeros(3), steps[i], switching[i], i, PARAMS, hand_c
-        )
         law = "switching" if switching[i] else "convex"
+        ref = serial.simulate(scene, quat[i], np.zeros(3), steps[i], law, i, PARAMS, hand_c)
         where = f"{name} trial {i} ({law}, {steps[i] * 1000:g} mm)"
         assert Outcome(int(res.outcome[i])) == ref.outcome, where
         assert int(res.n_probes[i]) == ref.n_probes, where
@@ -178,6 +176,9 @@ def test_a_timeout_is_told_settled_or_cycling_at_the_end(ended, spread, outcome)
     s = rollout.Trial(
         at=rollout.Contact(q=jnp.zeros(4), x=x, n=jnp.sign(x)),
         fingers=None,
+        law=(),
+        x_prev=x,
+        n_prev=x,
         t=jnp.asarray(1.0),
         probes=jnp.asarray(3),
         recoveries=jnp.asarray(0),
@@ -186,7 +187,7 @@ def test_a_timeout_is_told_settled_or_cycling_at_the_end(ended, spread, outcome)
         history=history,
     )
     inputs = rollout.TrialInputs(
-        quat=None, pos=None, step_size=jnp.asarray(0.002), switching=None, seed=None, obj=None
+        quat=None, pos=None, step_size=jnp.asarray(0.002), controller=None, seed=None, obj=None
     )
     res = rollout.result(inputs, s)
     assert Outcome(int(res.outcome)) == outcome

@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from hgjax.host.sweep import metres
-from hgjax.names import OUTCOMES, SWITCHING, Outcome
+from hgjax.names import CONTROLLERS, OUTCOMES, Outcome
 from hgjax.trial import rollout
 from hgjax.trial.sensing import seed_words
 from scenes.scene import FINGERS
@@ -25,10 +25,19 @@ def object_keys(trials: pd.DataFrame) -> list[tuple[str, float]]:
     return list(dict.fromkeys(zip(trials["object_spec"], trials["scale"], strict=True)))
 
 
-def trial_inputs(rows: pd.DataFrame, size: int, keys=None, dtype=np.float32) -> rollout.TrialInputs:
+def controller_names(trials: pd.DataFrame) -> list[str]:
+    """The controllers of a run, the model's order: the built-ins (always, so their
+    indices never change), then the others in order of first appearance."""
+    return list(dict.fromkeys([*CONTROLLERS, *trials["controller"]]))
+
+
+def trial_inputs(
+    rows: pd.DataFrame, size: int, keys=None, dtype=np.float32, controllers=CONTROLLERS
+) -> rollout.TrialInputs:
     """Per-trial inputs of `rows`, padded to `size` by repeating the first row.
 
     keys: the `object_keys` of the model's stack (None: a stack of one).
+    controllers: the names of the model's controllers, in its order (`controller_names`).
     """
     idx = np.concatenate([np.arange(len(rows)), np.zeros(size - len(rows), int)])
     r = rows.iloc[idx]
@@ -42,7 +51,7 @@ def trial_inputs(rows: pd.DataFrame, size: int, keys=None, dtype=np.float32) -> 
         quat=jnp.asarray(r[["quat_w", "quat_x", "quat_y", "quat_z"]].to_numpy(), dtype),
         pos=jnp.asarray(r[["pos_x", "pos_y", "pos_z"]].to_numpy(), dtype),
         step_size=jnp.asarray(metres(r["step_size_mm"].to_numpy()), dtype),
-        switching=jnp.asarray(r["controller"].to_numpy() == SWITCHING),
+        controller=jnp.asarray([controllers.index(c) for c in r["controller"]], jnp.int32),
         seed=jnp.asarray(seed_words(r["seed"].to_numpy())),
         obj=jnp.asarray(obj),
     )

@@ -46,13 +46,15 @@ def clustered(platform: str) -> bool:
     return platform in CLUSTERED_PLATFORMS
 
 
-def make_model(devices, scenes, clusters: bool | None = None) -> Model:
+def make_model(devices, scenes, clusters: bool | None = None, controllers=None) -> Model:
     """The model of a run: the hand, the scenes' meshes padded to one triangle count and
-    stacked in order, and the cast `devices` take (`clustered`, unless `clusters` says)."""
+    stacked in order, the cast `devices` take (`clustered`, unless `clusters` says), and
+    the controllers (`laws.Controller`s, in order; default the built-ins)."""
     pad = padded(max(len(s.mesh.faces) for s in scenes))
     objects = stack([s.triangles(pad_to=pad) for s in scenes])
     cast = clustered(devices[0].platform) if clusters is None else clusters
-    return Model(hand=make_hand(), objects=objects, clustered=cast)
+    model = Model(hand=make_hand(), objects=objects, clustered=cast)
+    return model if controllers is None else model.with_controllers(controllers)
 
 
 def pool_bounds(platform: str, devices: int = 1) -> tuple[int, int]:

@@ -19,7 +19,7 @@ import jax
 import numpy as np
 import pandas as pd
 
-from hgjax.host import checks, columns, program, rundir
+from hgjax.host import checks, columns, controllers, program, rundir
 from hgjax.host.sweep import Sweep
 from hgjax.host.workers import Workers
 from hgjax.trial import rollout
@@ -63,7 +63,10 @@ def run_sweep(
     devices = jax.local_devices()
     print(f"devices: {len(devices)} ({devices[0].platform})", flush=True)
     keys = columns.object_keys(trials)
-    model = program.make_model(devices, [scenes[key] for key in keys])
+    names = columns.controller_names(trials)
+    model = program.make_model(
+        devices, [scenes[key] for key in keys], controllers=laws_of(sweep, names)
+    )
     size = program.chunk_size(devices, chunk_size or sweep.chunk_size, len(trials))
     index, count = process
     # Every process (and every rerun) cuts the same chunks and skips those all done.
@@ -72,7 +75,7 @@ def run_sweep(
     compiled = None
     with _progress(sweep, sum(len(rows) for rows, _ in mine), progress) as bar:
         for rows, params in mine:
-            inputs = columns.trial_inputs(rows, size, keys)
+            inputs = columns.trial_inputs(rows, size, keys, controllers=names)
             if compiled is None:
                 bar.set_postfix_str("compiling")
                 wide = lanes or program.default_lanes(devices, size)
@@ -90,10 +93,16 @@ def run_sweep(
         out, **_info(t_start, len(trials), ran, size, compiled, model, devices)
     )
     if sweep.record:
-        write_records(out, sweep, trials, model, keys)
+        write_records(out, sweep, trials, model, keys, names)
     if report:
         _report(out, workers, t_start, info["compile_s"], len(trials))
     return out
+
+
+def laws_of(sweep: Sweep, names: list[str]):
+    """The controllers `names` (`columns.controller_names`) mean in `sweep`, in order."""
+    base = None if sweep.path is None else sweep.path.parent
+    return [controllers.resolve(name, base) for name in names]
 
 
 def cut_chunks(sweep: Sweep, trials: pd.DataFrame, size: int):
@@ -147,14 +156,15 @@ def _report(out: Path, workers, t_start: float, compile_s: float | None, n: int)
     )
 
 
-def write_records(out: Path, sweep: Sweep, trials: pd.DataFrame, model, keys) -> None:
+def write_records(out: Path, sweep: Sweep, trials: pd.DataFrame, model, keys, names) -> None:
     """Whole per-probe records of the first `sweep.record` trials of each experiment."""
     frames = []
     for exp in sweep.experiments:
         params = exp.params()
         trace = jax.jit(partial(rollout.trace, probes=rollout.max_probes(params)))
         for _, row in trials[trials["experiment"] == exp.id].head(sweep.record).iterrows():
-            one = jax.tree.map(lambda a: a[0], columns.trial_inputs(row.to_frame().T, 1, keys))
+            row_inputs = columns.trial_inputs(row.to_frame().T, 1, keys, controllers=names)
+            one = jax.tree.map(lambda a: a[0], row_inputs)
             _, rec = trace(model, params, one)
             frames.append(columns.record_rows(int(row["trial_id"]), rec))
     rundir.write_table(out, pd.concat(frames, ignore_index=True), "records.parquet")

@@ -3,12 +3,17 @@
 Written straight from SPEC §1–§2, sharing no code with `hgjax.trial.controller` or
 `hgjax.trial.machine`, so that the tests compare two independent readings of the
 equations. The serial CPU baseline (`hgjax.reference.serial`) runs on it.
+
+The two controllers are `Controller`s of NumPy functions (`convex`, `switching`): the
+same contract as the JAX ones (`hgjax.trial.laws`), so a controller of anyone's own can
+have a plain twin of this kind too, and `serial.simulate` runs either.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from hgjax.trial.laws import Controller, Sensed
 from hgjax.trial.machine import Phase
 from hgjax.trial.params import RECOVERY_FACTORS, ControllerParams
 
@@ -79,12 +84,43 @@ def update_belief(concave: bool, sigma: float, params: ControllerParams) -> bool
     return bool(concave)
 
 
+def _believe_convex(params) -> np.bool_:
+    return np.bool_(False)
+
+
+def _believed(concave):
+    return concave
+
+
+def _convex_update(sensed: Sensed, concave, params):
+    return displacements(sensed.x, sensed.n, concave, sensed.step_size, sensed.settings), concave
+
+
+def _switching_update(sensed: Sensed, concave, params):
+    """Each finger in contact learns from σ of its latest touch against the one before."""
+    learned = []
+    for i, belief in enumerate(concave):
+        if sensed.touched[i]:
+            sigma = curvature_signal(sensed.x_prev[i], sensed.n_prev[i], sensed.x[i], sensed.n[i])
+            belief = update_belief(belief, sigma, sensed.settings)
+        learned.append(bool(belief))
+    concave = np.array(learned)
+    return displacements(sensed.x, sensed.n, concave, sensed.step_size, sensed.settings), concave
+
+
+convex = Controller(init=_believe_convex, update=_convex_update, concave=_believed)
+"""The convex-only controller, in NumPy."""
+switching = Controller(init=_believe_convex, update=_switching_update, concave=_believed)
+"""The switching controller, in NumPy."""
+TWINS = {"convex": convex, "switching": switching}
+"""The built-in controllers' NumPy twins, by name."""
+
+
 class Finger:
-    """One finger's controller state, mutable, for the serial loop."""
+    """One finger's state-machine state, mutable, for the serial loop."""
 
     def __init__(self):
         self.phase = Phase.CONVEX
-        self.concave = False
         self.attempt = 0
         self.pending = np.zeros(3)
 
@@ -95,14 +131,10 @@ class Finger:
             return RECOVERY_FACTORS[self.attempt] * self.pending
         return np.zeros(3)
 
-    def transition(self, touched: bool, sigma: float, moved, switching: bool, params):
-        """After a probe: `touched` it, with curvature signal `sigma`, having moved `moved`;
-        `switching`: the controller updates its curvature belief (else it stays convex)."""
+    def transition(self, touched: bool, moved, params):
+        """After a probe: `touched` the surface, having moved `moved`."""
         if self.phase in (Phase.CONVEX, Phase.CONCAVE):
             if touched:
-                if switching:
-                    self.concave = update_belief(self.concave, sigma, params)
-                self.phase = Phase.CONCAVE if self.concave else Phase.CONVEX
                 self.attempt = 0
             else:
                 self.phase = Phase.RECOVER if params.recovery_attempts > 0 else Phase.LOST
@@ -110,9 +142,7 @@ class Finger:
                 self.pending = np.asarray(moved, float).copy()
         elif self.phase == Phase.RECOVER:
             if touched:
-                if switching:
-                    self.concave = update_belief(self.concave, sigma, params)
-                self.phase = Phase.CONCAVE if self.concave else Phase.CONVEX
+                self.phase = Phase.CONVEX
                 self.attempt = 0
                 self.pending = np.zeros(3)
             else:

@@ -1,10 +1,12 @@
 """The serial reference: one trial after another in NumPy + MuJoCo C.
 
-What a researcher would write by hand around MuJoCo: the NumPy control law and state
-machine of `hgjax.reference.law`, `mj_kinematics`/`mj_comPos`/`mj_jac` for the fingers and
-`mj_ray` (with its `normal` output) against the object's mesh geom. It follows the same
-probe, recovery and time model as `hgjax.trial.rollout`, step for step, so the batched JAX
-rollout can be checked against it and benchmarked beside it.
+What a researcher would write by hand around MuJoCo: a controller of NumPy functions
+(the built-ins' twins in `hgjax.reference.law`, or anyone's own of the same contract,
+`hgjax.trial.laws.Controller`), the NumPy state machine of `hgjax.reference.law`,
+`mj_kinematics`/`mj_comPos`/`mj_jac` for the fingers and `mj_ray` (with its `normal`
+output) against the object's mesh geom. It follows the same probe, recovery and time
+model as `hgjax.trial.rollout`, step for step, so the batched JAX rollout can be checked
+against it and benchmarked beside it.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import numpy as np
 from hgjax.names import Outcome
 from hgjax.reference import law
 from hgjax.trial.kinematics import IK_DAMPING, IK_ITERATIONS, PITCH_WEIGHT
+from hgjax.trial.laws import Controller, Sensed
 from hgjax.trial.machine import Phase
 from hgjax.trial.params import ControllerParams
 from hgjax.trial.probe import TINY
@@ -169,12 +172,20 @@ def simulate(
     quat,
     pos,
     step_size: float,
-    switching: bool,
+    controller: Controller | str,
     seed: int,
     params: ControllerParams,
     hand: SerialHand | None = None,
 ) -> SerialResult:
-    """One trial, exactly as `hgjax.trial.rollout.simulate` runs it, in NumPy + MuJoCo C."""
+    """One trial, exactly as `hgjax.trial.rollout.simulate` runs it, in NumPy + MuJoCo C.
+
+    Args:
+      controller: a `Controller` whose functions take and return NumPy arrays (the twin
+        of a JAX one), or the name of a built-in (`law.TWINS`). Its `update` gets a
+        `Sensed` of NumPy arrays and `params` as the run's `ControllerParams`.
+    """
+    if isinstance(controller, str):
+        controller = law.TWINS[controller]
     hand = hand or SerialHand(scene)
     hand.set_pose(np.asarray(quat, float), np.asarray(pos, float))
     k = hand.k
@@ -185,6 +196,9 @@ def simulate(
         key, sub = jax.random.split(noise_key(seed_words(seed)))
     n = _sense(sub, n_true, params)
     fingers = [law.Finger() for _ in range(k)]
+    one = controller.init(controller.params)
+    states = jax.tree.map(lambda a: np.stack([np.asarray(a)] * k), one)
+    x_prev, n_prev = x, n
     t = _elapsed(path, [True] * k, params)
     contacts = [x.copy()]
     history = [x.copy()] * HISTORY
@@ -196,8 +210,11 @@ def simulate(
     else:
         outcome = Outcome.RUNNING
     while outcome == Outcome.RUNNING:
-        dx_law = law.displacements(x, n, [f.concave for f in fingers], step_size, params)
-        dx = np.array([f.command(dx_law[i]) for i, f in enumerate(fingers)])
+        in_law = np.array([f.phase in (Phase.CONVEX, Phase.CONCAVE) for f in fingers])
+        phase = np.array([int(f.phase) for f in fingers], np.int32)
+        sensed = Sensed(x, n, x_prev, n_prev, in_law, phase, probes, step_size, params)
+        plan, states = controller.update(sensed, states, controller.params)
+        dx = np.array([f.command(plan[i]) for i, f in enumerate(fingers)])
         move = np.array([f.phase <= Phase.RECOVER for f in fingers])
         touched = np.zeros(k, bool)
         x_new, n_new, path = x.copy(), n.copy(), np.zeros(k)
@@ -229,10 +246,10 @@ def simulate(
         n_next = np.where(ok[:, None], sensed, n)
         x_next = np.where(ok[:, None], x_new, x)
         for i, f in enumerate(fingers):
-            sigma = law.curvature_signal(x[i], n[i], x_next[i], n_next[i])
             if move[i]:
-                f.transition(bool(ok[i]), sigma, dx[i], bool(switching), params)
+                f.transition(bool(ok[i]), dx[i], params)
         recoveries += int(np.sum(move & ~ok))
+        x_prev, n_prev = x, n
         x, n = x_next, n_next
         t += _elapsed(path, move, params)
         probes += 1

@@ -2,7 +2,9 @@
 
 Each finger is in one phase:
 
-* `CONVEX`, `CONCAVE`: in contact, using the force law of that curvature belief;
+* `CONVEX`: in contact, the controller's displacements executed. The machine knows no
+  law: `CONCAVE` is how a per-probe record shows a finger in contact whose controller
+  says it is on its law for concave surfaces (`rollout.record_phase`);
 * `RECOVER`: its last probe failed (no surface within reach of the approach, target out
   of reach, or a link would pass through the object); it retries with the heuristics
   of `params.RECOVERY_FACTORS`, one per control step, each costing the time of its
@@ -11,10 +13,11 @@ Each finger is in one phase:
 * `TIMEOUT`: the trial's time ran out;
 * `LOST`: its recovery was exhausted: the contact is lost for good, and the trial ends.
 
-A control step is `command` (what each finger does next) followed, once the probe has
-run, by `transition` (what it learned). The convex-only controller is the same machine
-whose belief never leaves convex: the trial's `switching` flag is data, so one program
-runs both controllers (`params` says why).
+A control step is `command` (what each finger does next, from the controller's
+displacements) followed, once the probe has run, by `transition` (what the probe did to
+each finger). The machine is the same for every controller (`laws.Controller`): the
+controller decides each finger's displacement and keeps its own belief; the machine
+runs the recovery and the ends.
 """
 
 from __future__ import annotations
@@ -25,7 +28,6 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from hgjax.trial import controller
 from hgjax.trial.params import RECOVERY_FACTORS, ControllerParams
 
 
@@ -39,10 +41,9 @@ class Phase(enum.IntEnum):
 
 
 class Fingers(NamedTuple):
-    """Controller state of k fingers."""
+    """The machine's state of k fingers (the controller keeps its own)."""
 
     phase: jnp.ndarray  # (k,) int32, a `Phase`
-    concave: jnp.ndarray  # (k,) bool, curvature belief: the law to use / return to
     attempt: jnp.ndarray  # (k,) int32, recovery attempts used so far
     pending: jnp.ndarray  # (k, 3) the displacement that failed, retried in RECOVER
 
@@ -51,15 +52,13 @@ class Event(NamedTuple):
     """What one probe told each of k fingers."""
 
     touched: jnp.ndarray  # (k,) bool, the probe ended on the surface, reachable, links clear
-    sigma: jnp.ndarray  # (k,) curvature signal of the new touch against the last, m
     moved: jnp.ndarray  # (k, 3) the displacement that was commanded
 
 
 def init(k: int, dtype=jnp.float32) -> Fingers:
-    """Every finger in contact after the first touch, believing convex."""
+    """Every finger in contact after the first touch."""
     return Fingers(
         phase=jnp.full((k,), Phase.CONVEX, jnp.int32),
-        concave=jnp.zeros((k,), bool),
         attempt=jnp.zeros((k,), jnp.int32),
         pending=jnp.zeros((k, 3), dtype),
     )
@@ -86,34 +85,21 @@ def in_contact(fingers: Fingers) -> jnp.ndarray:
     return (fingers.phase == Phase.CONVEX) | (fingers.phase == Phase.CONCAVE)
 
 
-def _law_phase(concave):
-    return jnp.where(concave, Phase.CONCAVE, Phase.CONVEX).astype(jnp.int32)
-
-
-def _belief(concave, sigma, switching, params: ControllerParams):
-    """The curvature update of a switching controller; a convex-only one keeps its belief."""
-    return jnp.where(switching, controller.update_belief(concave, sigma, params), concave)
-
-
-def _finger_transition(
-    f: Fingers, touched, sigma, moved, switching, params: ControllerParams
-) -> Fingers:
+def _finger_transition(f: Fingers, touched, moved, params: ControllerParams) -> Fingers:
     """One finger's transition, chosen by `lax.switch` on its phase."""
 
     def in_law(f):
-        concave = _belief(f.concave, sigma, switching, params)
         failed = jnp.where(params.recovery_attempts > 0, Phase.RECOVER, Phase.LOST)
-        lost = Fingers(failed.astype(jnp.int32), f.concave, jnp.int32(0), moved)
-        kept = Fingers(_law_phase(concave), concave, jnp.int32(0), f.pending)
+        lost = Fingers(failed.astype(jnp.int32), jnp.int32(0), moved)
+        kept = Fingers(f.phase, jnp.int32(0), f.pending)
         return jax.tree.map(lambda a, b: jnp.where(touched, a, b), kept, lost)
 
     def recover(f):
-        concave = _belief(f.concave, sigma, switching, params)
-        back = Fingers(_law_phase(concave), concave, jnp.int32(0), jnp.zeros_like(f.pending))
+        back = Fingers(jnp.int32(Phase.CONVEX), jnp.int32(0), jnp.zeros_like(f.pending))
         attempt = f.attempt + 1
         exhausted = attempt >= jnp.minimum(params.recovery_attempts, len(RECOVERY_FACTORS))
         phase = jnp.where(exhausted, Phase.LOST, Phase.RECOVER).astype(jnp.int32)
-        again = Fingers(phase, f.concave, attempt, f.pending)
+        again = Fingers(phase, attempt, f.pending)
         return jax.tree.map(lambda a, b: jnp.where(touched, a, b), back, again)
 
     def stay(f):
@@ -122,19 +108,16 @@ def _finger_transition(
     return jax.lax.switch(f.phase, (in_law, in_law, recover, stay, stay, stay), f)
 
 
-def transition(
-    fingers: Fingers, event: Event, switching: jnp.ndarray, params: ControllerParams
-) -> Fingers:
+def transition(fingers: Fingers, event: Event, params: ControllerParams) -> Fingers:
     """Every active finger's next state after a probe.
 
     Args:
       fingers: current state of k fingers.
       event: what the probe found for each finger.
-      switching: () bool, the trial's controller: switching, else convex-only.
-      params: curvature thresholds a1, a2 and `recovery_attempts`.
+      params: `recovery_attempts`.
     """
-    step = jax.vmap(lambda f, t, s, m: _finger_transition(f, t, s, m, switching, params))
-    return step(fingers, event.touched, event.sigma, event.moved)
+    step = jax.vmap(lambda f, t, m: _finger_transition(f, t, m, params))
+    return step(fingers, event.touched, event.moved)
 
 
 def finish(fingers: Fingers, done: jnp.ndarray, timed_out: jnp.ndarray) -> Fingers:

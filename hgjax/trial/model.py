@@ -1,19 +1,22 @@
 """The model: what a compiled trial program reads besides its parameters and the trials.
 
 As MJX's `step(m, d)` reads `m.opt`, every function of a trial takes the model first:
-the hand, the stack of every object a batch may hold, and how casts are made. The last
-is static (part of the program: another value is another compile, which the jit cache
-sees); the rest are arrays.
+the hand, the stack of every object a batch may hold, how casts are made, and the
+controllers a batch may run. How casts are made and the controllers' functions are
+static (part of the program: another value is another compile, which the jit cache
+sees); the rest, the controllers' parameters included, are arrays.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import jax
 
 from hgjax.trial.geometry import Triangles
 from hgjax.trial.kinematics import Hand
+from hgjax.trial.laws import BUILTINS, Controller
 
 
 @dataclasses.dataclass(frozen=True)
@@ -27,6 +30,25 @@ class Model:
     """Static: casts go through the clusters of triangles, else every ray tests every
     triangle (`geometry.cast`). The same answers at a different cost, chosen on the host
     per device (`hgjax.host.program.clustered`)."""
+    controllers: tuple[Controller, ...] = BUILTINS
+    """Static: the controllers a batch may run, without their parameters (`with_controllers`);
+    a trial picks its own by index (`rollout.TrialInputs.controller`)."""
+    controller_params: tuple[Any, ...] = tuple(c.params for c in BUILTINS)
+    """Each controller's parameters (pytrees), in the order of `controllers`."""
+
+    def with_controllers(self, controllers) -> Model:
+        """The model running `controllers` (`laws.Controller`s): their functions in the
+        program, their parameters as data."""
+        controllers = tuple(controllers)
+        return dataclasses.replace(
+            self,
+            controllers=tuple(c._replace(params=None) for c in controllers),
+            controller_params=tuple(c.params for c in controllers),
+        )
 
 
-jax.tree_util.register_dataclass(Model, data_fields=["hand", "objects"], meta_fields=["clustered"])
+jax.tree_util.register_dataclass(
+    Model,
+    data_fields=["hand", "objects", "controller_params"],
+    meta_fields=["clustered", "controllers"],
+)

@@ -3,9 +3,10 @@
 One frozen dataclass, registered as a JAX pytree whose leaves are its numbers, so a
 jitted function takes it as an ordinary argument and a sweep varies any of them as data,
 on one compiled program. What differs between the trials of one batch is not here but in
-each trial's inputs (`rollout.TrialInputs`): the controller (`switching`) and the step
-size. Both are data, so both controllers and every step size share one program and a
-batch holds both arms of every paired trial.
+each trial's inputs (`rollout.TrialInputs`): the controller (an index into the model's
+controllers) and the step size. Both are data, so every controller and every step size
+share one program and a batch holds every arm of a paired trial. A controller's own
+parameters, if it has any, are its own (`laws.Controller.params`); it also reads these.
 """
 
 from __future__ import annotations

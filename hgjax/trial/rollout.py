@@ -1,12 +1,14 @@
 """A grasp-search trial as one pure JAX function, batched over trials with `jax.vmap`.
 
 A trial: the open hand closes until both fingertips touch the object; then, probe
-after probe, the control law moves the contacts and the state machine follows what
-each probe found, until the grasp is done, a contact is lost for good, or the
-simulated time passes `t_max`. Every function reads `(model, params, inputs, state)`:
-the model (`model.Model`: the hand, every object of a sweep, the cast), the parameters
-the batch shares, the trial's own inputs (pose, step size, controller, seed, object),
-and its state; so one compile serves a whole sweep and one batch may mix objects.
+after probe, the trial's controller (`laws.Controller`) reads what the fingers sensed
+and says where each goes next, and the state machine follows what each probe found,
+until the grasp is done, a contact is lost for good, or the simulated time passes
+`t_max`. Every function reads `(model, params, inputs, state)`: the model
+(`model.Model`: the hand, every object of a sweep, the cast, every controller), the
+parameters the batch shares, the trial's own inputs (pose, step size, controller, seed,
+object), and its state; so one compile serves a whole sweep and one batch may mix
+objects and controllers.
 """
 
 from __future__ import annotations
@@ -15,9 +17,10 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from hgjax.names import Outcome
-from hgjax.trial import controller, machine, probe, sensing
+from hgjax.trial import controller, laws, machine, probe, sensing
 from hgjax.trial.geometry import quat_to_mat
 from hgjax.trial.machine import Fingers, Phase
 from hgjax.trial.model import Model
@@ -41,7 +44,7 @@ class TrialInputs(NamedTuple):
     quat: jnp.ndarray  # (4,) object orientation, wxyz
     pos: jnp.ndarray  # (3,) object position, m
     step_size: jnp.ndarray  # () the law's fixed contact displacement, m
-    switching: jnp.ndarray  # () bool: switching controller, else convex-only
+    controller: jnp.ndarray  # () int32: the trial's controller, an index into model.controllers
     seed: jnp.ndarray  # (2,) uint32: this trial's 64-bit seed, low word first (sensing noise)
     obj: jnp.ndarray  # () int32: the trial's object, an index into the model's stack
 
@@ -51,6 +54,9 @@ class Trial(NamedTuple):
 
     at: Contact  # joint angles, contacts and the sensed normals there
     fingers: Fingers
+    law: tuple  # every controller's finger states (k, ...), in the order of model.controllers
+    x_prev: jnp.ndarray  # (k, 3) contacts before the latest probe
+    n_prev: jnp.ndarray  # (k, 3) sensed normals before the latest probe
     t: jnp.ndarray  # () simulated time, s
     probes: jnp.ndarray  # () int32 control steps taken
     recoveries: jnp.ndarray  # () int32 failed probes (each starts or continues a recovery)
@@ -93,8 +99,92 @@ def _grasped(fingers: Fingers, x, n, params):
     return jnp.all(machine.in_contact(fingers)) & controller.is_done(x, n, params)
 
 
+def _sensed(params: ControllerParams, inputs: TrialInputs, s: Trial) -> laws.Sensed:
+    """What the controller sees at the start of a control step."""
+    return laws.Sensed(
+        x=s.at.x,
+        n=s.at.n,
+        x_prev=s.x_prev,
+        n_prev=s.n_prev,
+        touched=machine.in_contact(s.fingers),
+        phase=s.fingers.phase,
+        probes=s.probes,
+        step_size=inputs.step_size,
+        settings=params,
+    )
+
+
+def control(model: Model, params: ControllerParams, inputs: TrialInputs, s: Trial):
+    """The trial's controller on what its fingers sensed: the displacements of their next
+    probe (k, 3), every controller's states (the trial's own updated, the rest kept) and
+    the fingers it says are on its concave law (k,).
+
+    One program runs every controller of the model: `lax.switch` on the trial's picks
+    its law. Controllers that share their functions (`convex` and `switching`; one law at
+    several parameter values) are one law, whose parameters and state are chosen per
+    trial as data: batched, each law runs once however many controllers share it, and a
+    program of the built-ins alone computes the same floats as one law.
+    """
+    sensed = _sensed(params, inputs, s)
+    k = sensed.x.shape[0]
+    groups = _shared_laws(model, s.law)
+    which = inputs.controller
+
+    def branch(members):
+        law = model.controllers[members[0]]
+
+        def pick(trees):
+            """The trial's own among the members' (same structures): data, not a branch."""
+            if len(members) == 1:
+                return trees[0]
+            at = jnp.asarray(_positions(members, len(model.controllers)))[which]
+            return jax.tree.map(lambda *leaves: jnp.stack(leaves)[at], *trees)
+
+        def run(sensed, states):
+            own = pick([states[m] for m in members])
+            dx, new = law.update(sensed, own, pick([model.controller_params[m] for m in members]))
+            # The state keeps the dtypes `init` gave it, the displacement the trial's.
+            new = jax.tree.map(lambda a, b: jnp.asarray(a, b.dtype), new, own)
+            states = list(states)
+            for m in members:  # the trial's own controller's state is the new one
+                mine = lambda a, b, m=m: jnp.where(which == m, a, b)  # noqa: E731
+                states[m] = new if len(members) == 1 else jax.tree.map(mine, new, states[m])
+            concave = laws.concave_of(law, new, k)
+            return jnp.asarray(dx, sensed.x.dtype), tuple(states), concave
+
+        return run
+
+    group = np.zeros(len(model.controllers), np.int32)
+    for g, members in enumerate(groups):
+        group[list(members)] = g
+    branches = [branch(members) for members in groups]
+    return jax.lax.switch(jnp.asarray(group)[which], branches, sensed, s.law)
+
+
+def _shared_laws(model: Model, states: tuple) -> list[tuple[int, ...]]:
+    """The model's controllers grouped into laws: the same functions, and parameters and
+    states of the same structures, shapes and dtypes (so one can stand for another)."""
+
+    def layout(tree):
+        leaves, treedef = jax.tree.flatten(tree)
+        return treedef, tuple((jnp.shape(a), jnp.result_type(a)) for a in leaves)
+
+    groups: dict = {}
+    for i, c in enumerate(model.controllers):
+        key = (c.update, c.concave, layout(model.controller_params[i]), layout(states[i]))
+        groups.setdefault(key, []).append(i)
+    return [tuple(members) for members in groups.values()]
+
+
+def _positions(members, count: int) -> np.ndarray:
+    """Each controller's position among `members` (0 for the others), indexed by controller."""
+    at = np.zeros(count, np.int32)
+    at[list(members)] = np.arange(len(members))
+    return at
+
+
 def init(model: Model, params: ControllerParams, inputs: TrialInputs) -> Trial:
-    """The trial after the first touch."""
+    """The trial after the first touch, every controller's fingers in their `init` state."""
     touch, clear = probe.first_touch(model, params, _pose(inputs))
     key, sub = jax.random.split(sensing.noise_key(inputs.seed))
     n = sensing.sense(sub, touch.at.n, params)
@@ -110,6 +200,12 @@ def init(model: Model, params: ControllerParams, inputs: TrialInputs) -> Trial:
     return Trial(
         at=touch.at._replace(n=n),
         fingers=fingers,
+        law=tuple(
+            laws.finger_states(law, p, k)
+            for law, p in zip(model.controllers, model.controller_params, strict=True)
+        ),
+        x_prev=x,
+        n_prev=n,
         t=_elapsed(touch.path, jnp.ones(k, bool), params),
         probes=jnp.int32(0),
         recoveries=jnp.int32(0),
@@ -120,21 +216,22 @@ def init(model: Model, params: ControllerParams, inputs: TrialInputs) -> Trial:
 
 
 def step(model: Model, params: ControllerParams, inputs: TrialInputs, s: Trial) -> Trial:
-    """One control step: the law, one probe per active finger, the state machine.
+    """One control step: the controller, one probe per active finger, the state machine.
 
+    The controller reads the contacts where they are, as the loop carries them: the
+    displacement's arithmetic then sits beside the probe's in one program, as it did
+    before controllers were data, and the built-ins' floats stay the same bits.
     A trial that runs out of time ends TIMEOUT_CYCLING here; `result` tells a settled one
     (TIMEOUT_EQUILIBRIUM) from its contact history.
     """
     x, n = s.at.x, s.at.n
-    law = controller.displacements(x, n, s.fingers.concave, inputs.step_size, params)
-    dx = machine.command(s.fingers, law)
+    plan, states, _ = control(model, params, inputs, s)
+    dx = machine.command(s.fingers, plan)
     move = machine.active(s.fingers)
     touch = probe.probe(model, params, _pose(inputs), s.at, dx, move)
     key, sub = jax.random.split(s.key)
     n_new = jnp.where(touch.ok[:, None], sensing.sense(sub, touch.at.n, params), n)
-    sigma = controller.curvature_signal(x, n, touch.at.x, n_new)
-    event = machine.Event(touch.ok, sigma, dx)
-    fingers = machine.transition(s.fingers, event, inputs.switching, params)
+    fingers = machine.transition(s.fingers, machine.Event(touch.ok, dx), params)
     t = s.t + _elapsed(touch.path, move, params)
     done = _grasped(fingers, touch.at.x, n_new, params)
     lost = jnp.any(fingers.phase == Phase.LOST)
@@ -145,6 +242,9 @@ def step(model: Model, params: ControllerParams, inputs: TrialInputs, s: Trial) 
     new = Trial(
         at=touch.at._replace(n=n_new),
         fingers=fingers,
+        law=states,
+        x_prev=x,
+        n_prev=n,
         t=t,
         probes=s.probes + 1,
         recoveries=s.recoveries + jnp.sum(move & ~touch.ok).astype(jnp.int32),
@@ -212,7 +312,7 @@ class Record(NamedTuple):
 
     x: jnp.ndarray  # (P, k, 3)
     n: jnp.ndarray  # (P, k, 3)
-    phase: jnp.ndarray  # (P, k) int32
+    phase: jnp.ndarray  # (P, k) int32 `record_phase`
     force_residual: jnp.ndarray  # (P,)
     moment_residual: jnp.ndarray  # (P,)
     t: jnp.ndarray  # (P,)
@@ -228,7 +328,7 @@ def trace(model: Model, params: ControllerParams, inputs: TrialInputs, probes: i
 
     def snap(s: Trial):
         f_n, m_n = (jnp.linalg.norm(v) for v in controller.net_wrench(s.at.x, s.at.n))
-        return s.at.x, s.at.n, s.fingers.phase, f_n, m_n, s.t, s.outcome
+        return s.at.x, s.at.n, record_phase(model, params, inputs, s), f_n, m_n, s.t, s.outcome
 
     def body(s, _):
         s = jax.lax.cond(running(s), lambda: step(model, params, inputs, s), lambda: s)
@@ -238,6 +338,17 @@ def trace(model: Model, params: ControllerParams, inputs: TrialInputs, probes: i
     s, rec = jax.lax.scan(body, s0, None, length=probes)
     rec = [jnp.concatenate([a[None], b]) for a, b in zip(snap(s0), rec, strict=True)]
     return result(inputs, s), Record(*rec)
+
+
+def record_phase(model: Model, params: ControllerParams, inputs: TrialInputs, s: Trial):
+    """The phase a record shows for each finger (k,) int32: the machine's, CONCAVE for a
+    finger in contact whose controller says it is on its concave law (`laws.Controller.
+    concave`), as the controller would answer at the next step: the law a finger holds
+    after the probe, whose displacement the next probe makes. Controllers are pure, so
+    asking twice changes nothing."""
+    _, _, concave = control(model, params, inputs, s)
+    concave = machine.in_contact(s.fingers) & concave
+    return jnp.where(concave, Phase.CONCAVE, s.fingers.phase).astype(jnp.int32)
 
 
 def max_probes(params: ControllerParams) -> int:

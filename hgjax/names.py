@@ -42,11 +42,16 @@ SWITCHING = "switching"
 """The switching controller: the convex or the concave law per finger, chosen by its
 curvature estimate."""
 CONTROLLERS = (CONVEX, SWITCHING)
-"""Every value of the `controller` column, in the order tables and figures show them."""
+"""The built-in controllers, in the order tables and figures show them. The `controller`
+column holds these, and anyone's own controller by its import path, `module:attribute`
+(`hgjax.host.controllers`), shown after them."""
 CONTROLLER_LABELS = {"convex": "convex-only", "switching": "switching"}
-"""How figures and the report name each controller."""
+"""How figures and the report name each built-in controller."""
 
 
 def controller_label(controller: str) -> str:
-    """A controller's name in figures and the report (an unknown one as it is)."""
-    return CONTROLLER_LABELS.get(controller, controller)
+    """A controller's name in figures and the report: a built-in's label, an import
+    path's attribute (`mylab.laws:hysteresis` is `hysteresis`), anything else as it is."""
+    if controller in CONTROLLER_LABELS:
+        return CONTROLLER_LABELS[controller]
+    return controller.rpartition(":")[2] or controller

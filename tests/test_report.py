@@ -13,9 +13,9 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 FAILURES = ["timeout_equilibrium", "timeout_cycling", "lost_contact", "unreachable"]
 
 
-def synthetic_trials(seed=0, n=8):
-    """Trials shaped like a sweep: the switching controller wins on concave objects,
-    large steps fail, failures time out at 400 s."""
+def synthetic_trials(seed=0, n=8, controllers=("convex", "switching")):
+    """Trials shaped like a sweep: the switching controller (and any other but convex)
+    wins on concave objects, large steps fail, failures time out at 400 s."""
     rng = np.random.default_rng(seed)
     steps = [2.0, 6.0, 12.0]
     plan = [
@@ -28,10 +28,10 @@ def synthetic_trials(seed=0, n=8):
     ]
     rows = []
     for exp, obj, scale, orients, concave_gain in plan:
-        for ctrl in ("convex", "switching"):
+        for ctrl in controllers:
             for step in steps:
                 for orient in orients:
-                    p = 0.9 - 0.05 * step - (0 if ctrl == "switching" else concave_gain)
+                    p = 0.9 - 0.05 * step - (concave_gain if ctrl == "convex" else 0)
                     for k in range(n):
                         ok = bool(rng.random() < np.clip(p, 0.02, 0.98))
                         rows.append(
@@ -212,3 +212,61 @@ def test_workers_run_one_blas_thread_each():
     with Workers(["hgjax.analysis.report"], 2) as workers:
         threads = workers.submit(_blas_threads).result()
     assert threads and set(threads) == {1}, threads
+
+
+MINE = "mylab.laws:hysteresis"
+
+
+def test_a_third_controller_is_a_level_of_the_controller_factor_everywhere(tmp_path):
+    """A controller of one's own beside the built-ins: Fisher against each of them (Holm
+    over the pairs), a level of the ANOVA, a column of every table, a colour and a label
+    of its own in the figures; the study's checks see the built-ins alone."""
+    from scipy.stats import fisher_exact
+
+    from hgjax.analysis import figures, study
+
+    df = synthetic_trials(n=6, controllers=("convex", "switching", MINE))
+    df.to_parquet(tmp_path / "trials.parquet")
+    md = write_report(tmp_path).read_text()
+    stats = json.loads((tmp_path / "stats.json").read_text())["concave_cube"]
+    g = df[df["experiment"] == "concave_cube"]
+
+    assert list(stats["success"]) == ["convex", "switching", MINE]
+    assert stats["fisher"]["rows"] == ["switching", "convex"]  # the study's comparison stays
+    pairs = stats["fisher_pairwise"]
+    assert [(r["controller"], r["against"]) for r in pairs] == [
+        (MINE, "convex"),
+        (MINE, "switching"),
+    ]
+    ps = []
+    for r in pairs:
+        table = [
+            [int(v.sum()), int((~v).sum())]
+            for v in (g.loc[g["controller"] == c, "success"] for c in (MINE, r["against"]))
+        ]
+        assert r["table"] == table
+        ps.append(fisher_exact(table)[1])
+        assert r["p"] == pytest.approx(ps[-1])
+    low, high = sorted(ps)  # Holm by hand, two tests
+    holm = {low: min(1.0, 2 * low), high: max(min(1.0, 2 * low), high)}
+    assert [r["p_holm"] for r in pairs] == pytest.approx([holm[p] for p in ps])
+    assert stats["anova"]["terms"]["controller"]["df"] == 2  # three levels
+    assert set(stats["chi2_step"]) == set(stats["failures"]["by_controller"]) == {
+        "convex", "switching", MINE,
+    }  # fmt: skip
+
+    assert "| convex-only success | switching success | hysteresis success |" in md
+    assert "The hysteresis controller succeeded in" in md and "Holm-adjusted" in md
+    assert "| hysteresis | convex-only |" in md and "| hysteresis | switching |" in md
+    assert "as convex-only / switching / hysteresis:" in md
+    head = next(line for line in md.splitlines() if line.startswith("| step size (mm)"))
+    assert head.endswith("| convex-only | switching | hysteresis |")
+
+    ctrls = ["convex", "switching", MINE]
+    assert len({figures.colour(c, ctrls) for c in ctrls}) == 3
+    ax = figures.success_figure(g.assign(body=g["object"]), "concave_cube").axes[0]
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == [
+        "convex-only", "switching", "hysteresis",
+    ]  # fmt: skip
+    builtins = df[df["controller"] != MINE]
+    assert study.study_rows(df) == study.study_rows(builtins)

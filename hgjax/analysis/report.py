@@ -26,6 +26,8 @@ from hgjax.analysis.stats import (
     REQUIRED_COLUMNS,
     body_labels,
     by_experiment,
+    controller_levels,
+    controllers_in,
     experiment_order,
     experiment_stats,
     summary_table,
@@ -34,7 +36,7 @@ from hgjax.analysis.study import STUDY_EFFECTS, study_rows, verdict_counts
 from hgjax.errors import UserError
 from hgjax.files import atomic_write
 from hgjax.host.workers import ONE_THREAD, Workers
-from hgjax.names import CONTROLLERS, CONVEX, SWITCHING, controller_label
+from hgjax.names import CONVEX, SWITCHING, controller_label
 
 NUMERIC_COLUMNS = ("scale", "step_size_mm", "orientation_deg", "time_s", "n_probes")
 
@@ -206,20 +208,21 @@ def _overview(df: pd.DataFrame, run_info: dict[str, Any] | None) -> list[str]:
         "",
     ]
     rows = []
+    levels = controller_levels(df)
     for exp in exps:
         g = df[df["experiment"] == exp]
-        rates = [f"{_pct(g.loc[g['controller'] == c, 'success'].mean())}" for c in CONTROLLERS]
+        rates = [f"{_pct(g.loc[g['controller'] == c, 'success'].mean())}" for c in levels]
         rows.append([exp, ", ".join(sorted(body_labels(g).unique())), str(len(g)), *rates])
     out += _table(
         [
             "experiment",
             "objects",
             "trials",
-            *(f"{controller_label(c)} success" for c in CONTROLLERS),
+            *(f"{controller_label(c)} success" for c in levels),
         ],
         rows,
     )
-    counts = pd.crosstab(df["outcome"], df["controller"])
+    counts = pd.crosstab(df["outcome"], df["controller"])[controllers_in(df)]
     rows = [[o, *(str(int(v)) for v in r), str(int(r.sum()))] for o, r in counts.iterrows()]
     out += ["Outcomes of all trials:", ""]
     out += _table(["outcome", *[controller_label(c) for c in counts.columns], "total"], rows)
@@ -303,7 +306,9 @@ def findings(st: dict[str, Any]) -> list[str]:
             out.append(f"{head}: a significant difference (Fisher p = {_p(fis['p'])}{odds}).")
         else:
             out.append(f"{head}: no significant difference (Fisher p = {_p(fis['p'])}).")
-    else:
+    pairwise = st.get("fisher_pairwise", [])
+    out += [_pair_finding(r, succ) for r in pairwise]
+    if not (CONVEX in succ and SWITCHING in succ) and not pairwise:
         ran = ", ".join(controller_label(c) for c in succ)
         out.append(f"Only {ran} ran here: no comparison of controllers (no Fisher test).")
     for c, r in st["chi2_step"].items():
@@ -343,11 +348,28 @@ def findings(st: dict[str, Any]) -> list[str]:
     return out
 
 
+def _pair_finding(r: dict[str, Any], succ: dict[str, Any]) -> str:
+    """One sentence: a controller of one's own against a built-in (`fisher_pairwise`)."""
+    a, b = succ[r["controller"]], succ[r["against"]]
+    mine, theirs = controller_label(r["controller"]), controller_label(r["against"])
+    head = (
+        f"The {mine} controller succeeded in {_pct(a['rate'])} of trials "
+        f"({a['successes']}/{a['n']}) vs {_pct(b['rate'])} for {theirs} "
+        f"({b['successes']}/{b['n']})"
+    )
+    if not r["tested"]:
+        return f"{head}; no Fisher test ({r['note']})."
+    test = f"Fisher p = {_p(r['p'])}, Holm-adjusted {_p(r['p_holm'])}"
+    if r["p_holm"] < ALPHA:
+        return f"{head}: a significant difference ({test})."
+    return f"{head}: no significant difference ({test})."
+
+
 def _step_table(g: pd.DataFrame) -> list[str]:
     """Success per step size, one column per controller (× object)."""
     g = g.assign(body=body_labels(g))
     bodies = sorted(g["body"].unique())
-    ctrls = [c for c in CONTROLLERS if c in set(g["controller"])]
+    ctrls = controllers_in(g)
     cols = [(b, c) for b in bodies for c in ctrls]
     head = [controller_label(c) + (f" — {b}" if len(bodies) > 1 else "") for b, c in cols]
     rows = []
@@ -361,9 +383,11 @@ def _step_table(g: pd.DataFrame) -> list[str]:
 
 
 def _orientation_tables(g: pd.DataFrame) -> list[str]:
-    """Success per orientation × step size, 'convex-only / switching' in each cell."""
+    """Success per orientation × step size, 'convex-only / switching' (/ any other
+    controller) in each cell."""
     g = g.assign(body=body_labels(g))
     steps = sorted(g["step_size_mm"].unique())
+    levels = controller_levels(g)
     out = []
     for body, bg in g.groupby("body", sort=True):
         rate = bg.groupby(["orientation_deg", "step_size_mm", "controller"])["success"].mean()
@@ -371,12 +395,12 @@ def _orientation_tables(g: pd.DataFrame) -> list[str]:
         for o in sorted(bg["orientation_deg"].dropna().unique()):
             cells = []
             for s in steps:
-                vals = [rate.get((o, s, c)) for c in CONTROLLERS]
+                vals = [rate.get((o, s, c)) for c in levels]
                 cells.append(" / ".join("–" if v is None else f"{100 * v:.0f}" for v in vals))
             rows.append([f"{o:g}", *cells])
         out += [
             f"Success (%) of {body} per orientation (rows, °) and step size (columns, mm), "
-            "as convex-only / switching:",
+            f"as {' / '.join(controller_label(c) for c in levels)}:",
             "",
         ]
         out += _table(["orientation (°)", *[f"{s:g}" for s in steps]], rows)
@@ -393,6 +417,25 @@ def _tests(st: dict[str, Any]) -> list[str]:
         + (f" ({fis['note']})." if fis["note"] else "."),
         "",
     ]
+    pairwise = st.get("fisher_pairwise", [])
+    if pairwise:
+        rows = [
+            [
+                controller_label(r["controller"]),
+                controller_label(r["against"]),
+                " vs ".join(f"{ok}/{ok + bad}" for ok, bad in r["table"]),
+                "–" if r["odds_ratio"] is None else f"{r['odds_ratio']:.3g}",
+                _p(r["p"]) if r["tested"] else "–",
+                _p(r["p_holm"]),
+            ]
+            for r in pairwise
+        ]
+        out += [
+            "Fisher's exact test of each other controller against each built-in "
+            "(Holm's adjustment over these pairs):",
+            "",
+        ]
+        out += _table(["controller", "against", "successes", "odds ratio", "p", "Holm p"], rows)
     pr = st["paired"]
     if pr["pairs"]:
         test = "" if pr["p"] is None else f"; McNemar's exact test p = {_p(pr['p'])}"

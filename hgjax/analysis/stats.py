@@ -17,6 +17,7 @@ import statsmodels.formula.api as smf
 from scipy import stats as sps
 from statsmodels.stats.anova import anova_lm
 from statsmodels.stats.contingency_tables import mcnemar
+from statsmodels.stats.multitest import multipletests
 
 from hgjax.names import CONTROLLERS, CONVEX, SWITCHING, Outcome
 
@@ -85,6 +86,12 @@ def controllers_in(df: pd.DataFrame) -> list[str]:
     return [c for c in CONTROLLERS if c in present] + sorted(present - set(CONTROLLERS))
 
 
+def controller_levels(df: pd.DataFrame) -> list[str]:
+    """The study's two controllers, present or not, then every other one present: the
+    columns of a table that compares them."""
+    return [*CONTROLLERS, *(c for c in controllers_in(df) if c not in CONTROLLERS)]
+
+
 def success_by_controller(df: pd.DataFrame) -> dict[str, dict[str, Any]]:
     """n, successes and rate per controller."""
     out = {}
@@ -94,11 +101,11 @@ def success_by_controller(df: pd.DataFrame) -> dict[str, dict[str, Any]]:
     return out
 
 
-def fisher_controller(df: pd.DataFrame) -> dict[str, Any]:
-    """Fisher's exact test of controller × success.
+def fisher_controller(df: pd.DataFrame, rows=(SWITCHING, CONVEX)) -> dict[str, Any]:
+    """Fisher's exact test of controller × success, for two controllers.
 
-    Rows are (switching, convex), columns (success, failure), so an odds ratio above 1
-    means the switching controller has the higher odds of success.
+    Rows are `rows` (default (switching, convex)), columns (success, failure), so an odds
+    ratio above 1 means the first controller has the higher odds of success.
 
     Returns:
         rows, columns, table, tested, odds_ratio, p, note. A table with an all-zero
@@ -106,7 +113,7 @@ def fisher_controller(df: pd.DataFrame) -> dict[str, Any]:
         test: tested is False, p = 1.0 and the note says why.
     """
     table = []
-    rows = [SWITCHING, CONVEX]
+    rows = list(rows)
     for c in rows:
         s = df.loc[df["controller"] == c, "success"].astype(bool)
         table.append([int(s.sum()), int((~s).sum())])
@@ -122,6 +129,28 @@ def fisher_controller(df: pd.DataFrame) -> dict[str, Any]:
     odds, p = sps.fisher_exact(t, alternative="two-sided")
     note = None if np.isfinite(odds) and odds > 0 else "a zero cell: odds ratio is 0 or infinite"
     return {**res, "tested": True, "odds_ratio": _num(odds), "p": float(p), "note": note}
+
+
+def fisher_pairwise(df: pd.DataFrame) -> list[dict[str, Any]]:
+    """Fisher's exact test of each controller other than the study's two against each of
+    them present: `fisher_controller` with rows (other, built-in).
+
+    Returns:
+        One dict per pair, with `controller` and `against` besides the test's fields, and
+        `p_holm`: p adjusted by Holm's method over the pairs tested here (None where
+        untested). [] when only the study's controllers ran.
+    """
+    present = controllers_in(df)
+    pairs = [(c, b) for c in present if c not in CONTROLLERS for b in CONTROLLERS if b in present]
+    out = [{"controller": c, "against": b, **fisher_controller(df, (c, b))} for c, b in pairs]
+    tested = [r for r in out if r["tested"]]
+    if tested:
+        adjusted = multipletests([r["p"] for r in tested], method="holm")[1]
+        for r, p in zip(tested, adjusted, strict=True):
+            r["p_holm"] = float(p)
+    for r in out:
+        r.setdefault("p_holm", None)
+    return out
 
 
 def _design(df: pd.DataFrame) -> tuple[pd.DataFrame, str]:
@@ -322,7 +351,8 @@ def experiment_stats(df: pd.DataFrame) -> dict[str, Any]:
 
     Returns:
         A JSON-serialisable dict: experiment, n_trials, objects, step_sizes,
-        orientations, success (per controller), time_mean (per controller, s), fisher,
+        orientations, success (per controller), time_mean (per controller, s), fisher
+        (switching vs convex), fisher_pairwise (each other controller vs each of them),
         paired, anova (all trials), anova_successful (successful trials), chi2_step,
         failures.
     """
@@ -339,6 +369,7 @@ def experiment_stats(df: pd.DataFrame) -> dict[str, Any]:
                 c: float(df.loc[df["controller"] == c, "time_s"].mean()) for c in controllers_in(df)
             },
             "fisher": fisher_controller(df),
+            "fisher_pairwise": fisher_pairwise(df),
             "paired": paired_outcomes(df),
             "anova": anova_time(df),
             "anova_successful": anova_time(df, successful_only=True),

@@ -337,9 +337,11 @@ FINDINGS: tuple[Finding, ...] = (
 
 
 def check(f: Finding, df: pd.DataFrame) -> Result:
-    """Ours for one finding, from all of a run's trials."""
+    """Ours for one finding, from all of a run's trials: the study's two controllers'
+    (another one in the run, a user's own, is no part of the study's claims)."""
     exp = df["experiment"].astype(str)
-    d = f.subset.select(df[exp.isin((f.experiment, *f.also))])
+    ours = exp.isin((f.experiment, *f.also)) & df["controller"].astype(str).isin(CONTROLLERS)
+    d = f.subset.select(df[ours])
     if d.empty:
         return not_run(f"no trials {f.subset.describe()}".rstrip())
     return f.check(d)

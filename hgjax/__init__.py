@@ -7,7 +7,9 @@ MuJoCo C references the trial is tested against; and the commands, `hgjax.cli` a
 `hgjax.bench`. The scene data (hand, objects, triangle arrays) is in `scenes`.
 
 The names a user needs are importable from here; each is imported when first used, so
-`import hgjax` stays light.
+`import hgjax` stays light: `run_sweep` and `simulate_trial` (`hgjax.api`, the Python
+entry points), `Controller` and `Sensed` (a controller of one's own, `hgjax.trial.laws`),
+the sweep's `load_sweep` and `parse_sweep`, and the vocabulary.
 """
 
 import importlib
@@ -16,9 +18,14 @@ __version__ = "0.1.0"
 
 _EXPORTS = {
     "ControllerParams": "hgjax.trial.params",
+    "Controller": "hgjax.trial.laws",
+    "Sensed": "hgjax.trial.laws",
+    "Phase": "hgjax.trial.machine",
     "load_sweep": "hgjax.host.sweep",
     "parse_sweep": "hgjax.host.sweep",
-    "run_sweep": "hgjax.host.runner",
+    "run_sweep": "hgjax.api",
+    "simulate_trial": "hgjax.api",
+    "TrialRecord": "hgjax.api",
     "write_report": "hgjax.analysis.report",
     "UserError": "hgjax.errors",
     "Outcome": "hgjax.names",

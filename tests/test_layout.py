@@ -69,15 +69,14 @@ def test_a_public_path_is_the_module_itself(public, module):
 def test_the_package_exports_what_a_user_needs():
     import hgjax
     from hgjax.analysis.report import write_report
-    from hgjax.host.runner import run_sweep
+    from hgjax.api import run_sweep, simulate_trial
     from hgjax.host.sweep import load_sweep, parse_sweep
+    from hgjax.trial.laws import Controller, Sensed
     from hgjax.trial.params import ControllerParams
 
-    assert (hgjax.run_sweep, hgjax.load_sweep, hgjax.parse_sweep) == (
-        run_sweep,
-        load_sweep,
-        parse_sweep,
-    )
+    assert (hgjax.run_sweep, hgjax.simulate_trial) == (run_sweep, simulate_trial)
+    assert (hgjax.load_sweep, hgjax.parse_sweep) == (load_sweep, parse_sweep)
+    assert (hgjax.Controller, hgjax.Sensed) == (Controller, Sensed)
     assert (hgjax.ControllerParams, hgjax.write_report) == (ControllerParams, write_report)
     with pytest.raises(AttributeError):
         hgjax.no_such_name  # noqa: B018

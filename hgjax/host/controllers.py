@@ -69,7 +69,7 @@ def resolve(name: str, base_dir: str | os.PathLike | None = None) -> Controller:
     if not isinstance(obj, Controller):
         hint = "; call it in your module and name the result" if callable(obj) else ""
         raise UserError(
-            f"{name!r} is a {type(obj).__name__}, not a hgjax.Controller"
+            f"{name!r} is an object of type {type(obj).__name__}, not a hgjax.Controller"
             f" (Controller(init, update, params)){hint}"
         )
     check(obj, name)

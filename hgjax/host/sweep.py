@@ -7,7 +7,7 @@ A sweep is a TOML file (full reference with examples: `sweeps/README.md`)::
 
     [defaults]                    # factors every [[experiment]] inherits; each key optional
     trials = 20                   # trials per cell, integer >= 1
-    controllers = ["convex", "switching"]
+    controllers = ["convex", "switching"]  # and your own by import path: "mylab.laws:hysteresis"
     step_sizes_mm = [1, 2, 4]     # positive numbers
     orientations_deg = [0, 15, 30, 45, 60, 75, 90]  # or {start = 0, stop = 90, step = 15}
     perturb_deg = 5.0             # half-width of the uniform perturbation about y, in [0, 180]
@@ -36,9 +36,12 @@ except `orientations_deg = []`, which means "no orientation factor" (the pose is
 perturbation alone). An orientation range includes its stop; it needs step > 0 and
 stop >= start, and every orientation lies in [-360, 360]. Built-in objects are `sphere`,
 `cube`, `concave_cube` and `capped_cylinder`; any other name is a mesh path that must exist
-(meshes are not loaded here). `orientations_deg`/`perturb_deg` do not apply to a random pose
-and `position_sd_mm` applies only to one: written in an [[experiment]] where they do not
-apply, they are refused; inherited from [defaults], they are dropped. Every refusal is a
+(meshes are not loaded here). A controller is `convex`, `switching`, or one of anyone's own
+named `module:attribute`: it is imported here, with the sweep file's folder on the import
+path, and must be a `hgjax.Controller` that runs (`hgjax.host.controllers`).
+`orientations_deg`/`perturb_deg` do not apply to a random pose and `position_sd_mm`
+applies only to one: written in an [[experiment]] where they do not apply, they are
+refused; inherited from [defaults], they are dropped. Every refusal is a
 `UserError` of one line naming the file and the field.
 
 Cells and trials. An experiment's cells are objects × scales × controllers × step sizes ×
@@ -73,6 +76,7 @@ import pandas as pd
 from scipy.spatial.transform import Rotation
 
 from hgjax.errors import UserError
+from hgjax.host import controllers as laws
 from hgjax.names import CONTROLLERS
 from hgjax.trial.params import FIELDS, RECOVERY_FACTORS, ControllerParams
 from scenes.objects import OBJECT_NAMES, canonical_spec, object_label, parse_builtin
@@ -122,6 +126,7 @@ class Experiment:
     paths of mesh files."""
     scales: tuple[float, ...]
     controllers: tuple[str, ...]
+    """Built-in names, or import paths `module:attribute` of `hgjax.Controller`s."""
     step_sizes_mm: tuple[float, ...]
     orientations_deg: tuple[float, ...]
     """Orientations about the world y axis; () means no orientation factor."""
@@ -193,7 +198,9 @@ def parse_sweep(text: str, source: str = "<sweep>", base_dir: str | Path = Path(
         raise UserError(f"{source}: invalid TOML: {message}") from None
     _check_keys(doc, _TOP_KEYS, source)
     defaults = dict(_FACTOR_DEFAULTS)
-    defaults.update(_check_factors(_table(doc, "defaults", source), f"{source}: [defaults]"))
+    base_dir = Path(base_dir)
+    defaults_table = _table(doc, "defaults", source)
+    defaults.update(_check_factors(defaults_table, f"{source}: [defaults]", base_dir))
     controller = _check_controller(_table(doc, "controller", source), f"{source}: [controller]")
     noise_rad = _check_sensing(_table(doc, "sensing", source), f"{source}: [sensing]", 0.0)
     defaults.update(controller=controller, noise_rad=noise_rad)
@@ -203,9 +210,7 @@ def parse_sweep(text: str, source: str = "<sweep>", base_dir: str | Path = Path(
         name=_check_name(doc.get("name", _MISSING), source),
         seed=_check_int(doc.get("seed", 0), source, "seed", 0),
         path=None,
-        experiments=_check_experiments(
-            doc.get("experiment", _MISSING), defaults, source, Path(base_dir)
-        ),
+        experiments=_check_experiments(doc.get("experiment", _MISSING), defaults, source, base_dir),
         controller=controller,
         noise_rad=noise_rad,
         chunk_size=(
@@ -400,15 +405,6 @@ def _orientation_range(table: dict, where: str, key: str) -> tuple[float, ...]:
     return tuple(round(start + i * step, 9) + 0.0 for i in range(count))
 
 
-def _check_choices(value: Any, where: str, key: str, options) -> tuple[str, ...]:
-    if not (isinstance(value, list) and value and all(isinstance(v, str) for v in value)):
-        _fail(where, key, f"must be a non-empty list of names from {', '.join(options)}", value)
-    for v in value:
-        if v not in options:
-            _fail(where, key, f"has unknown name {v!r}{_suggest(v, options)}")
-    return _unique(tuple(value), where, key)
-
-
 def _check_half_width(value: Any, where: str, key: str) -> float:
     if not (_is_number(value) and 0 <= value <= 180):
         _fail(where, key, "must be a number in [0, 180] (degrees)", value)
@@ -422,9 +418,33 @@ def _check_pose(value: Any, where: str, key: str) -> str:
     return value
 
 
+def _check_controllers(value: Any, where: str, key: str, base_dir: Path) -> tuple[str, ...]:
+    """Built-in controllers and import paths, each import checked (`controllers.resolve`)."""
+    if not (isinstance(value, list) and value and all(isinstance(v, str) for v in value)):
+        _fail(
+            where,
+            key,
+            f"must be a non-empty list of {', '.join(CONTROLLERS)} or 'module:attribute' names",
+            value,
+        )
+    for v in value:
+        if not laws.is_import_path(v) and v not in CONTROLLERS:
+            _fail(
+                where,
+                key,
+                f"has unknown name {v!r}{_suggest(v, CONTROLLERS)}; a controller of your own "
+                "is named by its import path, 'module:attribute'",
+            )
+        try:
+            laws.resolve(v, base_dir)
+        except UserError as err:
+            raise UserError(f"{where}: {key}: {err}") from None
+    return _unique(tuple(value), where, key)
+
+
 _FACTOR_CHECKS = {
     "trials": lambda v, w, k: _check_int(v, w, k, 1),
-    "controllers": lambda v, w, k: _check_choices(v, w, k, CONTROLLERS),
+    "controllers": _check_controllers,
     "step_sizes_mm": _check_positive_list,
     "orientations_deg": _check_orientations,
     "perturb_deg": _check_half_width,
@@ -434,9 +454,15 @@ _FACTOR_CHECKS = {
 }
 
 
-def _check_factors(table: dict, where: str) -> dict[str, Any]:
+def _check_factors(table: dict, where: str, base_dir: Path) -> dict[str, Any]:
     _check_keys(table, _FACTOR_CHECKS, where)
-    return {key: _FACTOR_CHECKS[key](value, where, key) for key, value in table.items()}
+    out = {}
+    for key, value in table.items():
+        if key == "controllers":  # the one factor that reads files: its modules
+            out[key] = _check_controllers(value, where, key, base_dir)
+        else:
+            out[key] = _FACTOR_CHECKS[key](value, where, key)
+    return out
 
 
 def _check_name(value: Any, source: str) -> str:
@@ -501,7 +527,8 @@ def _check_experiment(table: dict, index: int, defaults: dict, source: str, base
         _fail(where, "id", "must be a non-empty string of [a-z0-9_]", exp_id)
     where = f"{source}: experiment {exp_id!r}"
     objects = _check_objects(table.get("objects", _MISSING), where, base_dir)
-    explicit = _check_factors({k: v for k, v in table.items() if k in _FACTOR_CHECKS}, where)
+    own = {k: v for k, v in table.items() if k in _FACTOR_CHECKS}
+    explicit = _check_factors(own, where, base_dir)
     fields = {**defaults, **explicit}
     own = _check_controller(_table(table, "controller", where), f"{where}: controller")
     fields["controller"] = tuple({**defaults["controller"], **own}.items())

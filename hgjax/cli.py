@@ -1,4 +1,4 @@
-"""The `hgjax` command: scene, run, report, bench.
+"""The `hgjax` command: scene, run, report, show, bench.
 
 Bad input of any kind ends in one line on stderr (`hgjax: ...`) and exit code 2.
 """
@@ -11,6 +11,7 @@ import json
 import logging
 import os
 import sys
+import time
 from pathlib import Path
 
 from hgjax.errors import UserError
@@ -107,10 +108,16 @@ def cmd_run(args) -> int:
         process = (jax.process_index(), jax.process_count())
     else:
         process = (0, 1)
+    reports = not args.no_report and process[0] == 0
+    pictures = reports and not args.no_pictures
+    if pictures:  # before anything imports MuJoCo, which reads it once (the workers too)
+        from hgjax.analysis.render import choose_gl
+
+        choose_gl()
     from hgjax.host.workers import report_workers
 
+    t_start = time.perf_counter()
     # First: the workers' imports run beside ours, the compile and the trials.
-    reports = not args.no_report and process[0] == 0
     with (report_workers() if reports else None) or contextlib.nullcontext() as workers:
         from hgjax.host.runner import run_sweep
 
@@ -121,12 +128,52 @@ def cmd_run(args) -> int:
             lanes=args.lanes,
             progress=not args.no_progress,
             process=process,
-            report=not args.no_report,
+            report=reports and not pictures,
             workers=workers,
         )
+        if pictures:  # the typical trials' pictures first: the report links them
+            _pictures_and_report(out, sweep, workers, t_start)
     if process[0] == 0:
         report = "" if args.no_report else f" and {out / 'report.md'}"
         print(f"wrote {out / 'trials.parquet'}{report}")
+    return 0
+
+
+def _pictures_and_report(out: Path, sweep, workers, t_start: float) -> None:
+    """The typical trials' pictures (`pictures.write_typical`), then the report, timed.
+    Pictures that cannot be drawn (one line says why) leave the report without them."""
+    from hgjax.analysis.pictures import write_typical
+    from hgjax.analysis.report import write_report
+
+    t_pictures = time.perf_counter()
+    try:
+        drawn = write_typical(out, workers, sweep)
+    except UserError as err:
+        print(f"pictures: none drawn ({err})", file=sys.stderr)
+        drawn = []
+    t_report = time.perf_counter()
+    write_report(out, workers)
+    t_end = time.perf_counter()
+    info = json.loads((out / "run.json").read_text())
+    compiled = "" if info.get("compile_s") is None else f"compile {info['compile_s']:.1f} s, "
+    print(
+        f"{info['trials']} trials in {t_end - t_start:.1f} s ({compiled}"
+        f"{len(drawn)} pictures {t_report - t_pictures:.1f} s, report {t_end - t_report:.1f} s)",
+        flush=True,
+    )
+
+
+def cmd_show(args) -> int:
+    from hgjax.analysis.render import choose_gl
+
+    if not args.no_render:
+        choose_gl()  # before anything imports MuJoCo
+    from hgjax.analysis.pictures import show
+
+    said, warned = show(args.dir, args.trial, args.out, args.animate, not args.no_render)
+    for line in warned:
+        print(line, file=sys.stderr)
+    print("\n".join(said))
     return 0
 
 
@@ -182,6 +229,11 @@ def parser() -> argparse.ArgumentParser:
         help="write the trial table only (build the report later: hgjax report DIR)",
     )
     r.add_argument(
+        "--no-pictures",
+        action="store_true",
+        help="no pictures of each experiment's typical trials (RUN_DIR/trials/) for the report",
+    )
+    r.add_argument(
         "--distributed",
         action="store_true",
         help="multi-host: jax.distributed.initialize, each process runs a share",
@@ -194,6 +246,20 @@ def parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("report", help="rebuild summary, statistics, figures and report.md")
     rep.add_argument("dir", help="a run directory holding trials.parquet")
     rep.set_defaults(func=cmd_report)
+
+    sh = sub.add_parser("show", help="draw one trial of a run: its contacts, residuals, the hand")
+    sh.add_argument("dir", help="a run directory holding trials.parquet and sweep.toml")
+    sh.add_argument(
+        "--trial",
+        required=True,
+        help="a trial id (its trial_id in trials.parquet), or the first trial meeting a "
+        "filter of column=value terms, e.g. experiment=concave_cube,success=false "
+        "(also != < > <= >=)",
+    )
+    sh.add_argument("--out", required=True, metavar="FILE.png", help="the figure to write")
+    sh.add_argument("--animate", metavar="FILE.gif", help="also the search as an animation")
+    sh.add_argument("--no-render", action="store_true", help="no MuJoCo view of the hand (faster)")
+    sh.set_defaults(func=cmd_show)
 
     b = sub.add_parser("bench", help="hgjax against the serial and all-cores CPU references")
     b.add_argument("--quick", action="store_true", help="a CPU-sized subset (a couple of minutes)")

@@ -252,6 +252,22 @@ def test_run_draws_the_typical_trials(pictured):
         assert ("failure" in kinds) == bool((~g["success"]).any())
 
 
+def test_the_report_links_the_typical_trials(pictured):
+    out, _ = pictured
+    index = json.loads((out / "trials" / "pictures.json").read_text())
+    report = (out / "report.md").read_text()
+    for exp in ("sphere", "concave_cube"):
+        section = report.split(f"## Experiment `{exp}`")[1].split("## Experiment")[0]
+        entries = [e for e in index if e["experiment"] == exp]
+        assert "### Typical trials" in section
+        for e in entries:
+            assert f"]({e['file']})" in section and f"trial {e['trial_id']}, " in section
+        assert pictures.typical_pictures(out, exp) == entries
+    (out / index[0]["file"]).unlink()  # a picture gone: the rebuilt report leaves it out
+    assert main(["report", str(out)]) == 0
+    assert f"]({index[0]['file']})" not in (out / "report.md").read_text()
+
+
 def test_run_without_pictures(tmp_path):
     out = tmp_path / "run"
     sweep = tmp_path / "seeing.toml"

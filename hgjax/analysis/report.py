@@ -20,6 +20,7 @@ from threadpoolctl import threadpool_limits
 
 from hgjax.analysis import sensitivity
 from hgjax.analysis.figures import draw, figure_jobs, figure_stem, save
+from hgjax.analysis.pictures import markdown, typical_pictures
 from hgjax.analysis.stats import (
     ALPHA,
     EQUILIBRIUM,
@@ -85,7 +86,8 @@ def write_report(run_dir: str | os.PathLike, workers: Workers | None = None) -> 
         study = study_rows(df)
     if study:
         _write_text(run / "study.json", json.dumps(study, indent=2, allow_nan=False) + "\n")
-    md = render_report(df, stats, [p.name for p in figures], _run_info(run), study)
+    typical = {e: typical_pictures(run, e) for e in experiments}
+    md = render_report(df, stats, [p.name for p in figures], _run_info(run), study, typical)
     md += _sensitivity(run, df)
     path = run / "report.md"
     _write_text(path, md)
@@ -173,6 +175,7 @@ def render_report(
     figures: list[str],
     run_info: dict[str, Any] | None = None,
     study: list[dict[str, Any]] | None = None,
+    typical: dict[str, list[dict[str, Any]]] | None = None,
 ) -> str:
     """The markdown text of the report.
 
@@ -182,6 +185,7 @@ def render_report(
         figures: file names of the figures, relative to the report.
         run_info: the contents of `run.json`, if any.
         study: `study.study_rows(df)` (default: computed here).
+        typical: per experiment, its typical trials' pictures (`pictures.typical_pictures`).
     """
     lines = ["# Results", ""]
     lines += _overview(df, run_info)
@@ -192,6 +196,7 @@ def render_report(
         names = {f"{stem}_{kind}.png" for kind in ("success", "success_map", "time")}
         figs = [f for f in figures if f in names]
         lines += _experiment_section(str(exp), g, stats[str(exp)], figs)
+        lines += markdown((typical or {}).get(str(exp), []))
     return "\n".join(lines).rstrip() + "\n"
 
 

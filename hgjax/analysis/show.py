@@ -21,7 +21,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.ticker import FuncFormatter, LogLocator
+from matplotlib.ticker import FuncFormatter, LogLocator, MaxNLocator
 
 from hgjax.analysis.figures import DPI
 from hgjax.analysis.replay import Replay, mismatch
@@ -291,25 +291,15 @@ class Residuals:
             (line,) = ax.plot([], [], color="0.15", lw=1.2)
             self.curves.append((line, np.maximum(values, floor)))
             ax.axhline(tau, color=THRESHOLD, ls="--", lw=1.3)
-            ax.text(
-                0.99,
-                tau * 1.15,
-                f"done below {tau:g}{unit}",
-                color="#007A5A",
-                fontsize=8,
-                ha="right",
-                va="bottom",
-                transform=ax.get_yaxis_transform(),
-                bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 1},
-            )
             ax.set_ylim(floor / 1.3, max(float(values.max()), tau) * 2.5)
             ax.set_yscale("log")
             ax.set_xlim(-0.5, max(len(r.x) - 1, 1) + 0.5)
             ax.yaxis.set_major_locator(LogLocator(numticks=6))
-            ax.yaxis.set_major_formatter(FuncFormatter(partial_floor(floor)))
-            ax.set_ylabel(label, fontsize=9)
+            ax.yaxis.set_major_formatter(FuncFormatter(floor_labels(floor)))
+            ax.set_ylabel(f"{label}\ndone below {tau:g}{unit}", fontsize=9)
             ax.grid(True, alpha=0.25)
             ax.tick_params(labelsize=8, labelbottom=False)
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax_f.set_title(title, fontsize=10.5)
 
     def update(self, upto: int | None = None) -> None:
@@ -318,7 +308,7 @@ class Residuals:
             line.set_data(np.arange(end), values[:end])
 
 
-def partial_floor(floor: float):
+def floor_labels(floor: float):
     """A log axis's tick labels, the floor written as '≤ floor'."""
 
     def label(value, _):
@@ -341,6 +331,7 @@ def draw_states(ax, r: Replay) -> None:
     ax.set_yticks(range(len(state)), ["right", "left"][: len(state)], fontsize=8)
     ax.set_xlim(-0.5, max(len(r.x) - 1, 1) + 0.5)
     ax.set_xlabel("probe (0: the first touch)", fontsize=9)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.tick_params(labelsize=8)
 
 

@@ -48,7 +48,7 @@ def write_animation(r: Replay, mesh, path: Path, frames: int = GIF_FRAMES) -> Pa
         hspace=0.12,
     )
     world = posed(mesh, r.row)
-    extent = view_extent(world, r.x)
+    extent = view_extent(world, r)
     paths = []
     for i, side in enumerate((1, -1)):
         ax = fig.add_subplot(grid[:, i])

@@ -96,7 +96,7 @@ def trial_figure(r: Replay, mesh, views=(), note: str | None = None) -> Figure:
     )
     _rendered(fig, grid[:, 0], views, note)
     world = posed(mesh, r.row)
-    extent = view_extent(world, r.x)
+    extent = view_extent(world, r)
     for i, side in enumerate((1, -1)):
         ax = fig.add_subplot(grid[:, 1 + i])
         draw_mesh(ax, world, side)
@@ -140,10 +140,11 @@ def _project(points, side: int) -> np.ndarray:
     return np.stack([side * points[..., 1], points[..., 2]], axis=-1) * _MM
 
 
-def view_extent(world, x) -> tuple[float, float, float]:
+def view_extent(world, r: Replay) -> tuple[float, float, float]:
     """One square window for both views, (centre y, centre z, half width) in mm: the
-    object and every contact, padded."""
-    pts = np.concatenate([world.vertices, x.reshape(-1, 3)])[:, 1:] * _MM
+    object, every contact and the final normals' arrows, padded."""
+    tips = r.x[-1] + _NORMAL_MM / _MM * r.n[-1]
+    pts = np.concatenate([world.vertices, r.x.reshape(-1, 3), tips])[:, 1:] * _MM
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     return *(0.5 * (hi + lo)), 0.56 * float(np.max(hi - lo)) + 2.0
 

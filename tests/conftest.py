@@ -7,10 +7,29 @@ explicit dtypes, so a float32 pass still runs in float32: cast the inputs.
 
 from __future__ import annotations
 
+import os
+
 import jax
 import numpy as np
+import pytest
 
 jax.config.update("jax_enable_x64", True)
+
+
+@pytest.fixture(scope="module")
+def float32_and_cache(tmp_path_factory):
+    """For a module that runs sweeps (`pytestmark = pytest.mark.usefixtures(...)`): the
+    runner's float32 programs, compiled once into a compilation cache of the module's
+    own, which the subprocesses it starts share (`HGJAX_CACHE`)."""
+    cache = tmp_path_factory.mktemp("cache")
+    old = os.environ.get("HGJAX_CACHE")
+    os.environ["HGJAX_CACHE"] = str(cache)
+    with jax.enable_x64(False):
+        yield cache
+    if old is None:
+        del os.environ["HGJAX_CACHE"]
+    else:
+        os.environ["HGJAX_CACHE"] = old
 
 
 def assert_tree_close(a, b, name: str = "tree", rtol: float = 0.0, atol: float = 0.0) -> None:

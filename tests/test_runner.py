@@ -9,7 +9,6 @@ import sys
 import time
 from pathlib import Path
 
-import jax
 import pandas as pd
 import pytest
 
@@ -44,19 +43,7 @@ orientations_deg = {angles}
 
 TINY = _sphere_and_concave_cube("tiny", seed=7, trials=2, steps="[3, 6]", angles="[15]")
 
-
-@pytest.fixture(scope="module", autouse=True)
-def float32_and_cache(tmp_path_factory):
-    """The runner's float32 programs, compiled once into a cache the subprocesses share."""
-    cache = tmp_path_factory.mktemp("cache")
-    old = os.environ.get("HGJAX_CACHE")
-    os.environ["HGJAX_CACHE"] = str(cache)
-    with jax.enable_x64(False):
-        yield cache
-    if old is None:
-        del os.environ["HGJAX_CACHE"]
-    else:
-        os.environ["HGJAX_CACHE"] = old
+pytestmark = pytest.mark.usefixtures("float32_and_cache")  # conftest.py
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,6 @@ import os
 import subprocess
 import sys
 
-import jax
 import numpy as np
 import pandas as pd
 import pytest
@@ -25,6 +24,8 @@ from hgjax.errors import UserError
 from hgjax.host.runner import run_sweep
 from hgjax.host.sweep import parse_sweep
 from scenes.scene import build_scene
+
+pytestmark = pytest.mark.usefixtures("float32_and_cache")  # conftest.py
 
 # One trial per controller on the sphere and on the concave cube at 45°: 4 trials, the
 # first of each experiment recorded.
@@ -46,20 +47,6 @@ id = "concave_cube"
 objects = ["concave_cube"]
 orientations_deg = [45]
 """
-
-
-@pytest.fixture(scope="module", autouse=True)
-def float32_and_cache(tmp_path_factory):
-    """The runner's float32 programs, compiled once into a cache the subprocess shares."""
-    cache = tmp_path_factory.mktemp("cache")
-    old = os.environ.get("HGJAX_CACHE")
-    os.environ["HGJAX_CACHE"] = str(cache)
-    with jax.enable_x64(False):
-        yield cache
-    if old is None:
-        del os.environ["HGJAX_CACHE"]
-    else:
-        os.environ["HGJAX_CACHE"] = old
 
 
 @pytest.fixture(scope="module")

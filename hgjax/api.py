@@ -147,6 +147,8 @@ def simulate_trial(
             "simulate_trial: float64 needs jax.config.update('jax_enable_x64', True) first"
         )
     step_size_mm, scale = _positive("step_size_mm", step_size_mm), _positive("scale", scale)
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed < 2**63:
+        raise UserError(f"simulate_trial: seed must be an integer in [0, 2**63), got {seed!r}")
     if isinstance(controller, Controller):
         controllers.check(controller)
         law = controller

@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 from typing import NamedTuple
 
@@ -17,6 +15,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from scipy.spatial.transform import Rotation
+from test_runner import _run_cli
 
 import hgjax
 from hgjax.reference import law as plain
@@ -93,19 +92,10 @@ orientations_deg = [15]
 """
 
 
-def _cli(args, cwd=None):
-    env = {
-        **os.environ,
-        "PYTHONPATH": os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")]),
-    }
-    return subprocess.run(
-        [sys.executable, "-m", "hgjax.cli", *args],
-        capture_output=True,
-        text=True,
-        env=env,
-        cwd=cwd,
-        timeout=600,
-    )
+def _cli(args):
+    """`hgjax` in a process of its own, this module on its import path."""
+    path = os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")])
+    return _run_cli(args, env={"PYTHONPATH": path})
 
 
 def _one_line(r) -> str:

@@ -20,7 +20,7 @@ _EXPORTS = {
     "ControllerParams": "hgjax.trial.params",
     "Controller": "hgjax.trial.laws",
     "Sensed": "hgjax.trial.laws",
-    "Phase": "hgjax.trial.machine",
+    "Phase": "hgjax.names",
     "load_sweep": "hgjax.host.sweep",
     "parse_sweep": "hgjax.host.sweep",
     "run_sweep": "hgjax.api",

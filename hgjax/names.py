@@ -1,4 +1,5 @@
-"""The words of a run's table, one spelling each: how a trial ended, which controller ran.
+"""The words of a run's table, one spelling each: how a trial ended, which controller ran,
+which phase a finger was in.
 
 Plain Python, no JAX: the trial keeps an `Outcome` as an int32, the table its `label`.
 """
@@ -31,6 +32,18 @@ class Outcome(enum.IntEnum):
     @property
     def label(self) -> str:
         return self.name.lower()
+
+
+class Phase(enum.IntEnum):
+    """A finger's phase in the state machine (`hgjax.trial.machine`), as the per-probe
+    record's `phase` column holds it (records.parquet)."""
+
+    CONVEX = 0
+    CONCAVE = 1
+    RECOVER = 2
+    DONE = 3
+    TIMEOUT = 4
+    LOST = 5
 
 
 OUTCOMES = tuple(o.label for o in Outcome if o is not Outcome.RUNNING)

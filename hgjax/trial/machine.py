@@ -22,22 +22,13 @@ runs the recovery and the ends.
 
 from __future__ import annotations
 
-import enum
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
+from hgjax.names import Phase  # the phases, as the record's `phase` column holds them
 from hgjax.trial.params import RECOVERY_FACTORS, ControllerParams
-
-
-class Phase(enum.IntEnum):
-    CONVEX = 0
-    CONCAVE = 1
-    RECOVER = 2
-    DONE = 3
-    TIMEOUT = 4
-    LOST = 5
 
 
 class Fingers(NamedTuple):

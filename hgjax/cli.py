@@ -111,7 +111,7 @@ def cmd_run(args) -> int:
     reports = not args.no_report and process[0] == 0
     pictures = reports and not args.no_pictures
     if pictures:  # before anything imports MuJoCo, which reads it once (the workers too)
-        from hgjax.analysis.render import choose_gl
+        from hgjax.render import choose_gl
 
         choose_gl()
     from hgjax.host.workers import report_workers
@@ -140,10 +140,10 @@ def cmd_run(args) -> int:
 
 
 def _pictures_and_report(out: Path, sweep, workers, t_start: float) -> None:
-    """The typical trials' pictures (`pictures.write_typical`), then the report, timed.
+    """The typical trials' pictures (`seeing.write_typical`), then the report, timed.
     Pictures that cannot be drawn (one line says why) leave the report without them."""
-    from hgjax.analysis.pictures import write_typical
     from hgjax.analysis.report import write_report
+    from hgjax.seeing import write_typical
 
     t_pictures = time.perf_counter()
     try:
@@ -164,11 +164,11 @@ def _pictures_and_report(out: Path, sweep, workers, t_start: float) -> None:
 
 
 def cmd_show(args) -> int:
-    from hgjax.analysis.render import choose_gl
+    from hgjax.render import choose_gl
 
     if not args.no_render:
         choose_gl()  # before anything imports MuJoCo
-    from hgjax.analysis.pictures import show
+    from hgjax.seeing import show
 
     said, warned = show(args.dir, args.trial, args.out, args.animate, not args.no_render)
     for line in warned:

@@ -16,13 +16,14 @@ import pandas as pd
 import pytest
 from PIL import Image
 
+from hgjax import seeing
 from hgjax.analysis import animation, pictures, replay, show
 from hgjax.analysis.figures import DPI, save
-from hgjax.analysis.render import default_gl
 from hgjax.cli import main
 from hgjax.errors import UserError
 from hgjax.host.runner import run_sweep
 from hgjax.host.sweep import parse_sweep
+from hgjax.render import default_gl
 from scenes.scene import build_scene
 
 pytestmark = pytest.mark.usefixtures("float32_and_cache")  # conftest.py
@@ -75,7 +76,7 @@ def test_a_replay_is_the_recorded_trial(run):
     outcome and probe count, the final contacts to float32 rounding; and where the run
     kept a record, probe by probe the same record."""
     ids = list(run.trials.index)
-    again = replay.replay(dataclasses.replace(run, records=None), ids)
+    again = seeing.replay(dataclasses.replace(run, records=None), ids)
     for r in again:
         row = run.trials.loc[r.trial_id]
         assert not r.recorded
@@ -86,7 +87,7 @@ def test_a_replay_is_the_recorded_trial(run):
         assert replay.mismatch(r) is None
     recorded = set(run.records["trial_id"])
     assert len(recorded) == 2  # the first trial of each experiment
-    kept = {r.trial_id: r for r in replay.replay(run, ids) if r.recorded}
+    kept = {r.trial_id: r for r in seeing.replay(run, ids) if r.recorded}
     assert set(kept) == recorded
     for r in again:
         if r.trial_id in kept:
@@ -97,7 +98,7 @@ def test_a_replay_is_the_recorded_trial(run):
 
 
 def test_a_different_replay_is_said(run):
-    (r,) = replay.replay(run, [int(run.trials.index[0])])
+    (r,) = seeing.replay(run, [int(run.trials.index[0])])
     moved = dataclasses.replace(r, x=r.x + 1e-4)
     assert "final contacts" in replay.mismatch(moved)
     other = dataclasses.replace(r, outcome="lost_contact", x=r.x[:1])
@@ -150,7 +151,7 @@ def test_state_colours_follow_the_record():
 
 
 def test_figure_has_its_size_and_draws_the_paths(run, tmp_path):
-    (r,) = replay.replay(run, [replay.select(run.trials, "experiment=concave_cube")])
+    (r,) = seeing.replay(run, [replay.select(run.trials, "experiment=concave_cube")])
     mesh = build_scene(r.row["object_spec"], r.row["scale"]).mesh
     path = save(show.trial_figure(r, mesh, (), "no renderer in this test"), tmp_path / "t.png")
     pixels = _pixels(path)

@@ -2,14 +2,12 @@
 
 `load_run` reads a run directory (`trials.parquet`, `sweep.toml`, `records.parquet` if
 the run kept records); `select` finds a trial by its id or by a filter over the table's
-columns; `replay` gives each chosen trial's per-probe record: the run's own where it
-kept one, else the trial simulated again from its inputs. A trial depends on its
-inputs, the sweep's parameters and the backend alone, so a replay on the machine that
-ran it is the same trial; `mismatch` says where one is not (another backend).
-
-The replay is the run's program for one trial (`rollout.trace`, jitted), on the run's
-model (every object of the run, in the run's order, and its controllers): the program
-`runner.write_records` compiles, so the compilation cache serves both.
+columns, `typical` a typical one; a `Replay` is one trial's per-probe record beside its
+row, read from records.parquet (`recorded`) or made from a trial simulated again
+(`hgjax.seeing.replay`, the layer that runs JAX), in the rows of records.parquet either
+way (`from_rows`). A trial depends on its inputs, the sweep's parameters and the backend
+alone, so a replay on the machine that ran it is the same trial; `mismatch` says where
+one is not (another backend). No JAX here.
 """
 
 from __future__ import annotations
@@ -17,7 +15,6 @@ from __future__ import annotations
 import dataclasses
 import operator
 import re
-from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +22,6 @@ import pandas as pd
 
 from hgjax.errors import UserError
 from hgjax.host.sweep import Sweep, parse_sweep
-from hgjax.names import Outcome
 from hgjax.trial.params import ControllerParams
 from scenes.scene import FINGERS
 
@@ -181,23 +177,6 @@ def typical(trials: pd.DataFrame, success: bool, outcome: str | None = None) -> 
     return int(pool.index[np.argmin(np.abs(probes - np.median(probes)))])
 
 
-def replay(run: Run, ids: list[int]) -> list[Replay]:
-    """Each trial's per-probe record, in the order of `ids`: the run's where it kept one,
-    else simulated again (one compile per record length, `rollout.max_probes`)."""
-    params = experiment_params(run)
-    out: dict[int, Replay] = {}
-    kept = set() if run.records is None else set(run.records["trial_id"])
-    for tid in ids:
-        if tid in kept:
-            rows = run.records[run.records["trial_id"] == tid]
-            row = run.trials.loc[tid]
-            out[tid] = _from_rows(row, rows, None, True, params[row["experiment"]])
-    todo = [tid for tid in dict.fromkeys(ids) if tid not in out]
-    if todo:
-        out |= _simulate(run, todo, params)
-    return [out[tid] for tid in ids]
-
-
 def experiment_params(run: Run) -> dict[str, ControllerParams]:
     """Each experiment's parameters, by id; refused if the table has another."""
     params = {e.id: e.params() for e in run.sweep.experiments}
@@ -210,38 +189,7 @@ def experiment_params(run: Run) -> dict[str, ControllerParams]:
     return params
 
 
-def _simulate(run: Run, ids: list[int], params) -> dict[int, Replay]:
-    import jax
-
-    from hgjax.host import columns, program, runner
-    from hgjax.trial import rollout
-    from scenes.scene import build_scene
-
-    program.enable_compilation_cache()
-    trials = run.trials
-    keys = columns.object_keys(trials)
-    names = columns.controller_names(trials)
-    model = program.make_model(
-        jax.local_devices(),
-        [build_scene(spec, scale) for spec, scale in keys],
-        controllers=runner.laws_of(run.sweep, names),
-    )
-    traces = {}
-    out = {}
-    for tid in ids:
-        row = trials.loc[tid]
-        p = params[row["experiment"]]
-        probes = rollout.max_probes(p)  # the parameters are data: one program per length
-        if probes not in traces:
-            traces[probes] = jax.jit(partial(rollout.trace, probes=probes))
-        inputs = columns.trial_inputs(trials.loc[[tid]], 1, keys, controllers=names)
-        res, rec = traces[probes](model, p, jax.tree.map(lambda a: a[0], inputs))
-        label = Outcome(int(res.outcome)).label
-        out[tid] = _from_rows(row, columns.record_rows(tid, rec), label, False, p)
-    return out
-
-
-def _from_rows(row: pd.Series, rows: pd.DataFrame, outcome, recorded: bool, params) -> Replay:
+def from_rows(row: pd.Series, rows: pd.DataFrame, outcome, recorded: bool, params) -> Replay:
     """A `Replay` from rows in the format of records.parquet (`columns.record_rows`)."""
     rows = rows.sort_values(["probe"], kind="stable")
     by = [rows[rows["finger"] == f] for f in FINGERS]

@@ -2,13 +2,13 @@
 search's residuals fell or did not.
 
 `trial_figure` draws one trial of a run (`replay.Replay`): the hand at the final grasp
-rendered by MuJoCo from either side (`render`); the object as each fingertip sees it
-(world frame, from +x for the right finger and from −x for the left, orthographic, the
-mesh shaded), with that fingertip's path of contacts coloured by the finger's state
-(convex law, concave law, recovery) and its final contact with the normal; and beside
-them the net force and moment residuals against probe number with the done thresholds,
-over a strip of each finger's state (`animation` draws the same search frame by frame).
-Figures are bare `Figure`s on the Agg canvas (`figures`).
+rendered by MuJoCo from either side (images from `hgjax.render`); the object as each
+fingertip sees it (world frame, from +x for the right finger and from −x for the left,
+orthographic, the mesh shaded), with that fingertip's path of contacts coloured by the
+finger's state (convex law, concave law, recovery) and its final contact with the
+normal; and beside them the net force and moment residuals against probe number with
+the done thresholds, over a strip of each finger's state (`animation` draws the same
+search frame by frame). Figures are bare `Figure`s on the Agg canvas (`figures`).
 """
 
 from __future__ import annotations
@@ -25,8 +25,7 @@ from matplotlib.ticker import FuncFormatter, LogLocator, MaxNLocator
 
 from hgjax.analysis.figures import DPI
 from hgjax.analysis.replay import Replay, mismatch
-from hgjax.names import controller_label
-from hgjax.trial.machine import Phase
+from hgjax.names import Phase, controller_label
 
 FIGSIZE = (16.0, 5.6)
 """Inches: 1920 x 672 pixels at the figures' 120 DPI, for every trial."""

@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from PIL import Image
+from test_runner import _sphere_and_concave_cube
 
 from hgjax import seeing
 from hgjax.analysis import animation, pictures, replay, show
@@ -30,24 +31,8 @@ pytestmark = pytest.mark.usefixtures("float32_and_cache")  # conftest.py
 
 # One trial per controller on the sphere and on the concave cube at 45°: 4 trials, the
 # first of each experiment recorded.
-SWEEP = """
-name = "seeing"
-seed = 11
-[run]
-record = 1
-[defaults]
-trials = 1
-controllers = ["convex", "switching"]
-step_sizes_mm = [4]
-[[experiment]]
-id = "sphere"
-objects = ["sphere"]
-orientations_deg = []
-[[experiment]]
-id = "concave_cube"
-objects = ["concave_cube"]
-orientations_deg = [45]
-"""
+SWEEP = _sphere_and_concave_cube("seeing", seed=11, trials=1, steps="[4]", angles="[45]")
+SWEEP = SWEEP.replace("[defaults]", "[run]\nrecord = 1\n[defaults]")
 
 
 @pytest.fixture(scope="module")

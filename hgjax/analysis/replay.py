@@ -91,7 +91,8 @@ def read_sweep(run: Path, trials: pd.DataFrame) -> Sweep:
         text = path.read_text()
     except OSError as err:
         raise UserError(f"{path}: cannot read it ({err.strerror or err})") from None
-    meshes = [Path(s) for s in trials["object_spec"].unique() if Path(s).is_absolute()]
+    specs = trials["object_spec"].unique() if "object_spec" in trials else []
+    meshes = [Path(s) for s in specs if Path(s).is_absolute()]
     bases = [run] + [p for mesh in meshes for p in mesh.parents]
     first = None
     for base in dict.fromkeys(bases):

@@ -98,12 +98,11 @@ def _sensitivity(run: Path, df: pd.DataFrame) -> str:
     """For a sensitivity sweep (`hgjax.analysis.sensitivity`): its table, figure and section."""
     if sensitivity.BASELINE not in set(df["experiment"]):
         return ""
-    from hgjax.host.sweep import parse_sweep
+    from hgjax.analysis.replay import read_sweep
 
-    path = run / "sweep.toml"
     try:
-        sweep = parse_sweep(path.read_text(), source=str(path), base_dir=run)
-    except (OSError, UserError) as e:
+        sweep = read_sweep(run, df)
+    except UserError as e:
         print(f"report: no sensitivity section: {e}", file=sys.stderr)
         return ""
     if not sensitivity.is_sensitivity_sweep(sweep):

@@ -1,0 +1,66 @@
+"""Where a run's time goes: named wall-clock parts, printed by `hgjax run --profile`.
+
+Code that does a part of a run wraps it in `part("name")`; a name with a slash
+("report/figures") is a sub-part, shown indented under its parent. Nothing is kept
+unless profiling was started (`start`, or `HGJAX_PROFILE=1` in the environment), so
+the parts cost nothing in a plain run. Parts of the same name add up.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+
+_parts: dict[str, float] | None = {} if os.environ.get("HGJAX_PROFILE") == "1" else None
+_t0 = time.perf_counter()
+
+
+def start() -> None:
+    """Keep the parts from now on (`hgjax run --profile`)."""
+    global _parts
+    if _parts is None:
+        _parts = {}
+
+
+def enabled() -> bool:
+    return _parts is not None
+
+
+@contextlib.contextmanager
+def part(name: str):
+    """Time the body as the part `name` (added to any earlier time of that name)."""
+    if _parts is None:
+        yield
+        return
+    t = time.perf_counter()
+    try:
+        yield
+    finally:
+        add(name, time.perf_counter() - t)
+
+
+def add(name: str, seconds: float) -> None:
+    """Add `seconds` measured elsewhere to the part `name`."""
+    if _parts is not None:
+        _parts[name] = _parts.get(name, 0.0) + seconds
+
+
+def parts() -> dict[str, float]:
+    """The parts so far, in the order they first ran: name -> seconds."""
+    return dict(_parts or {})
+
+
+def since_import() -> float:
+    """Seconds since this module was imported (about the process's start)."""
+    return time.perf_counter() - _t0
+
+
+def table(total: float | None = None) -> str:
+    """The parts as an aligned table, sub-parts indented under their parents, with the
+    total wall time last when given."""
+    rows = [("  " * name.count("/") + name.rsplit("/", 1)[-1], s) for name, s in parts().items()]
+    if total is not None:
+        rows.append(("total", total))
+    width = max((len(r[0]) for r in rows), default=0)
+    return "\n".join(f"{label:<{width}}  {s:8.3f} s" for label, s in rows)

@@ -33,6 +33,7 @@ def part(name: str):
     if _parts is None:
         yield
         return
+    _parts.setdefault(name, 0.0)  # ordered by when each part first began
     t = time.perf_counter()
     try:
         yield
@@ -47,7 +48,7 @@ def add(name: str, seconds: float) -> None:
 
 
 def parts() -> dict[str, float]:
-    """The parts so far, in the order they first ran: name -> seconds."""
+    """The parts so far, in the order they first began: name -> seconds."""
     return dict(_parts or {})
 
 

@@ -193,13 +193,13 @@ def cmd_bench(args) -> int:
 
 
 def parser() -> argparse.ArgumentParser:
-    from scenes.objects import OBJECT_NAMES
+    from hgjax.names import OBJECTS
 
     p = _Parser(prog="hgjax", description="Batched haptic grasp search in MuJoCo-MJX.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     s = sub.add_parser("scene", help="build a scene and summarise its object")
-    s.add_argument("object", help=" | ".join(OBJECT_NAMES) + " | a mesh file")
+    s.add_argument("object", help=" | ".join(OBJECTS) + " | a mesh file")
     s.add_argument("--scale", type=_positive, default=1.0, help="size factor (default 1)")
     s.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     s.add_argument(

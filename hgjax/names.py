@@ -49,6 +49,11 @@ class Phase(enum.IntEnum):
 OUTCOMES = tuple(o.label for o in Outcome if o is not Outcome.RUNNING)
 """Every value of the `outcome` column, indexed by code: `OUTCOMES[Outcome.DONE]`."""
 
+OBJECTS = ("sphere", "cube", "concave_cube", "capped_cylinder")
+"""The built-in objects, as the `object` column names them (`scenes.objects` builds each:
+its `OBJECT_NAMES` are these). Here too so that a command can name them without
+importing the mesh builders (trimesh)."""
+
 CONVEX = "convex"
 """The convex-only controller: the classic law, the surface believed convex everywhere."""
 SWITCHING = "switching"

@@ -346,3 +346,11 @@ def test_ray_caster_triangles_are_unit_outward(name):
     assert volume == pytest.approx(mesh.volume, rel=1e-6)
     if name == "sphere":
         assert np.all(np.einsum("ij,ij->i", tri["normal"], centroid) > 0)
+
+
+def test_the_run_vocabulary_names_the_builtin_objects():
+    """`hgjax.names.OBJECTS`, which the command's help reads without importing trimesh,
+    are the objects this module builds."""
+    from hgjax.names import OBJECTS
+
+    assert objects.OBJECT_NAMES == OBJECTS

@@ -13,7 +13,7 @@ statsmodels), drawn one panel per parameter with the baseline in every panel.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -22,10 +22,10 @@ from matplotlib.figure import Figure
 from statsmodels.stats.proportion import confint_proportions_2indep
 
 from hgjax.errors import UserError
-from hgjax.host.sweep import Experiment, Sweep
 from hgjax.names import CONVEX, SWITCHING
-from hgjax.trial.params import FIELDS
-from scenes.objects import builder_parameters, parse_builtin
+
+if TYPE_CHECKING:  # the sweep's layer imports JAX: the report of any other run needs none
+    from hgjax.host.sweep import Experiment, Sweep
 
 BASELINE = "baseline"
 LEVEL = 0.95
@@ -55,6 +55,8 @@ def is_sensitivity_sweep(sweep: Sweep) -> bool:
 
 def _settings(exp: Experiment) -> dict[str, float]:
     """Everything a sensitivity experiment may change, by name."""
+    from hgjax.trial.params import FIELDS  # loaded with the sweep already
+
     params = exp.params()
     out = {f: float(getattr(params, f)) for f in FIELDS if f not in ("noise_rad",)}
     out["noise_deg"] = math.degrees(params.noise_rad)
@@ -62,6 +64,8 @@ def _settings(exp: Experiment) -> dict[str, float]:
 
 
 def _object_dims(exp: Experiment, where: str) -> tuple[str, dict[str, float]]:
+    from scenes.objects import builder_parameters, parse_builtin  # loaded with the sweep
+
     if len(exp.objects) != 1 or (parsed := parse_builtin(exp.objects[0])) is None:
         raise UserError(f"{where}: a sensitivity experiment has one built-in object")
     name, dims = parsed

@@ -10,19 +10,26 @@ from __future__ import annotations
 import os
 import re
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.cbook import boxplot_stats
+from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 from statsmodels.stats.proportion import proportion_confint
 
+from hgjax import profile
 from hgjax.analysis.stats import body_labels, controllers_in, has_orientation
 from hgjax.files import atomic_write
 from hgjax.names import CONVEX, SWITCHING, controller_label
 
 DPI = 120
+PNG_LEVEL = 3
+"""zlib level of the PNGs (Pillow's default is 6): on the study's 16 figures it took half
+the encoding time, for files 2-15% larger."""
 # Okabe–Ito: orange and blue stay distinct under every common colour-vision deficiency.
 COLOURS = {CONVEX: "#E69F00", SWITCHING: "#0072B2"}
 EXTRA_COLOURS = ["#009E73", "#CC79A7", "#D55E00", "#56B4E9"]
@@ -51,7 +58,8 @@ def figure_jobs(df: pd.DataFrame, out_dir: str | os.PathLike) -> list[tuple]:
 def draw(kind: str, g: pd.DataFrame, exp: str, path: Path) -> Path:
     """Draw and save one figure of `figure_jobs`; returns its path."""
     make = {"success": success_figure, "success_map": success_map_figure, "time": time_figure}
-    return save(make[kind](g, exp), path)
+    with profile.part(f"report/figures/{kind}"):
+        return save(make[kind](g, exp), path)
 
 
 def figure_stem(experiment: str) -> str:
@@ -72,7 +80,7 @@ def success_figure(g: pd.DataFrame, exp: str) -> Figure:
 
     Orientations are pooled; the success map shows them apart.
     """
-    fig = _figure(7.5, 4.8)
+    fig = _figure(7.5, 4.8, Margins(top=0.7))
     ax = fig.add_subplot()
     ctrls = controllers_in(g)
     bodies = sorted(g["body"].unique())
@@ -121,9 +129,13 @@ def success_map_figure(g: pd.DataFrame, exp: str) -> Figure:
     bodies = sorted(g["body"].unique())
     steps = np.sort(g["step_size_mm"].unique())
     orients = np.sort(g["orientation_deg"].dropna().unique())
+    margins = Margins(right=1.2, top=0.65, wgap=0.25, hgap=0.45)
     fig = _figure(
         max(5.5, 0.55 * len(steps) + 1.5) * len(ctrls) + 1.0,
         max(3.0, 0.42 * len(orients) + 1.6) * len(bodies) + 0.6,
+        margins,
+        len(bodies),
+        len(ctrls),
     )
     axes = fig.subplots(len(bodies), len(ctrls), squeeze=False, sharex=True, sharey=True)
     image = None
@@ -166,7 +178,7 @@ def success_map_figure(g: pd.DataFrame, exp: str) -> Figure:
             if ci == 0:
                 ax.set_ylabel("orientation (°)")
     fig.suptitle(f"{exp}: success rate (%) by orientation and step size")
-    bar = fig.colorbar(image, ax=axes.ravel().tolist(), shrink=0.9)
+    bar = fig.colorbar(image, cax=margins.colorbar_axes(fig))
     bar.set_label("success rate (%)")
     return fig
 
@@ -181,7 +193,12 @@ def time_figure(g: pd.DataFrame, exp: str) -> Figure:
     ctrls = controllers_in(g)
     bodies = sorted(g["body"].unique())
     steps = np.sort(g["step_size_mm"].unique())
-    fig = _figure(max(7.5, 0.6 * len(steps) * len(ctrls) + 1.5), 3.8 * len(bodies) + 0.6)
+    fig = _figure(
+        max(7.5, 0.6 * len(steps) * len(ctrls) + 1.5),
+        3.8 * len(bodies) + 0.6,
+        Margins(top=0.65 if len(bodies) > 1 else 0.45, hgap=0.45),
+        len(bodies),
+    )
     axes = fig.subplots(len(bodies), 1, squeeze=False, sharex=True)[:, 0]
     width = 0.8 / len(ctrls)
     for ax, body in zip(axes, bodies, strict=True):
@@ -198,20 +215,12 @@ def time_figure(g: pd.DataFrame, exp: str) -> Figure:
             if not data:
                 continue
             drawn = True
-            col = colour(c, ctrls)
-            ax.boxplot(
-                data,
-                positions=pos,
-                widths=width * 0.85,
-                patch_artist=True,
-                boxprops={"facecolor": col, "alpha": 0.75},
-                medianprops={"color": "black"},
-                flierprops={"marker": ".", "markersize": 3, "markeredgecolor": col},
-            )
+            _boxes(ax, data, pos, width * 0.85, colour(c, ctrls))
         if not drawn:
             ax.text(0.5, 0.5, "no successful trial", transform=ax.transAxes, ha="center")
             ax.set_yticks([])
         ax.set_xticks(range(len(steps)), [f"{s:g}" for s in steps])
+        ax.set_xlim(-0.6, len(steps) - 0.4)
         ax.set_ylabel("running time (simulated s)")
         ax.grid(True, axis="y", alpha=0.3)
         if len(bodies) > 1:
@@ -225,12 +234,88 @@ def time_figure(g: pd.DataFrame, exp: str) -> Figure:
     return fig
 
 
-def _figure(width: float, height: float) -> Figure:
-    fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
+def _boxes(ax, data: list[np.ndarray], positions: list[float], width: float, col: str) -> None:
+    """Tukey box plots, as `Axes.boxplot` draws them (quartiles, whiskers to the furthest
+    point within 1.5 IQR, the points beyond), in three artists for all the boxes.
+
+    `Axes.boxplot` makes six or more artists per box; on the study's running-time figures
+    those were half of their drawing time.
+    """
+    stats = boxplot_stats(data, whis=1.5)
+    half = width / 2
+    rects = [
+        [(x - half, b["q1"]), (x + half, b["q1"]), (x + half, b["q3"]), (x - half, b["q3"])]
+        for x, b in zip(positions, stats, strict=True)
+    ]
+    ax.add_collection(
+        PolyCollection(rects, facecolors=col, edgecolors="black", alpha=0.75, linewidths=1.0)
+    )
+    # Whiskers, caps and medians: one line, its segments apart by NaN (a legend placed
+    # "best" avoids a line's points, not a LineCollection's).
+    segments = []
+    for x, b in zip(positions, stats, strict=True):
+        segments += [[(x, b["q1"]), (x, b["whislo"])], [(x, b["q3"]), (x, b["whishi"])]]
+        segments += [[(x - half / 2, y), (x + half / 2, y)] for y in (b["whislo"], b["whishi"])]
+        segments.append([(x - half, b["med"]), (x + half, b["med"])])
+    xy = np.array([p for seg in segments for p in (*seg, (np.nan, np.nan))])
+    ax.plot(xy[:, 0], xy[:, 1], color="black", linewidth=1.0)
+    fliers = [(x, y) for x, b in zip(positions, stats, strict=True) for y in b["fliers"]]
+    if fliers:
+        fx, fy = zip(*fliers, strict=True)
+        ax.plot(fx, fy, linestyle="none", marker=".", markersize=3, markeredgecolor=col,
+                markerfacecolor="none")  # fmt: skip
+    ax.autoscale_view()
+
+
+class Margins(NamedTuple):
+    """A figure's fixed layout, in inches: room for tick labels, axis labels and titles
+    around the grid of panels, and between its panels.
+
+    Fixed margins instead of matplotlib's constrained layout, which measures every text
+    of the figure twice per draw: on the study's report that was a third of the figures'
+    time, and these figures' texts are of known sizes.
+    """
+
+    left: float = 0.8  # the y tick labels and the y label
+    right: float = 0.2
+    bottom: float = 0.6  # the x tick labels and the x label
+    top: float = 0.45  # one title line (0.25 more per further line or panel title)
+    wgap: float = 0.3  # between panels side by side
+    hgap: float = 0.3  # between panels one above the other (a panel title needs 0.45)
+
+    def fractions(self, width: float, height: float, rows: int, cols: int) -> dict:
+        """`Figure.subplots_adjust`'s arguments for a `rows` × `cols` grid of panels."""
+        panel_w = (width - self.left - self.right - (cols - 1) * self.wgap) / cols
+        panel_h = (height - self.bottom - self.top - (rows - 1) * self.hgap) / rows
+        return {
+            "left": self.left / width,
+            "right": 1 - self.right / width,
+            "bottom": self.bottom / height,
+            "top": 1 - self.top / height,
+            "wspace": self.wgap / panel_w,  # matplotlib's gaps: shares of a panel
+            "hspace": self.hgap / panel_h,
+        }
+
+    def colorbar_axes(self, fig: Figure):
+        """Axes for a colour bar in the right margin, as tall as the grid of panels."""
+        width, height = fig.get_size_inches()
+        box = (width - self.right + 0.25, self.bottom, 0.18, height - self.bottom - self.top)
+        return fig.add_axes([box[0] / width, box[1] / height, box[2] / width, box[3] / height])
+
+
+def _figure(
+    width: float, height: float, margins: Margins | None = None, rows: int = 1, cols: int = 1
+) -> Figure:
+    """A bare Agg figure whose subplots will fill a `rows` × `cols` grid within `margins`."""
+    fig = Figure(figsize=(width, height), dpi=DPI)
     FigureCanvasAgg(fig)
+    fig.subplots_adjust(**(margins or Margins()).fractions(width, height, rows, cols))
     return fig
+
+
+_PNG = {"compress_level": PNG_LEVEL}
 
 
 def save(fig: Figure, path: Path) -> Path:
     """Save as a PNG, atomically: a reader never sees a half-written one."""
-    return atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=DPI))
+    return atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=DPI, pil_kwargs=_PNG))

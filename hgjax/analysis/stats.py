@@ -161,14 +161,19 @@ def _design(df: pd.DataFrame) -> tuple[pd.DataFrame, str]:
     there is more than one object (size, random_pose) it enters as an extra main
     effect: the study crossed the controller factors, not the objects, and a full
     object interaction would leave few trials per cell.
+
+    Each factor is a pandas Categorical of its levels' names, sorted as patsy sorts
+    strings: the same design matrix as from the strings themselves, but patsy reads a
+    Categorical's codes where it would look at every string (three quarters of the
+    time of building the study's designs).
     """
     d = pd.DataFrame(
         {
             "time_s": df["time_s"].astype(float).to_numpy(),
-            "controller": df["controller"].astype(str).to_numpy(),
-            "step_size": df["step_size_mm"].map("{:g}".format).to_numpy(),
-            "orientation": df["orientation_deg"].map("{:g}".format).to_numpy(),
-            "object": body_labels(df).to_numpy(),
+            "controller": _levels(df["controller"].astype(str)),
+            "step_size": _levels(df["step_size_mm"].map("{:g}".format)),
+            "orientation": _levels(df["orientation_deg"].map("{:g}".format)),
+            "object": _levels(body_labels(df)),
         }
     )
     crossed = ["controller", "step_size"] + (["orientation"] if has_orientation(df) else [])
@@ -180,6 +185,12 @@ def _design(df: pd.DataFrame) -> tuple[pd.DataFrame, str]:
     if d["object"].nunique() > 1:
         rhs += " + C(object)"
     return d, f"time_s ~ {rhs}"
+
+
+def _levels(names: pd.Series) -> pd.Categorical:
+    """A factor's values as a Categorical whose categories are its names in sorted order
+    (the order patsy gives the levels of strings, so the same columns in the same order)."""
+    return pd.Categorical(names.to_numpy(), categories=sorted(set(names)))
 
 
 def anova_time(df: pd.DataFrame, successful_only: bool = False) -> dict[str, Any]:
@@ -212,7 +223,7 @@ def anova_time(df: pd.DataFrame, successful_only: bool = False) -> dict[str, Any
             warnings.simplefilter("ignore")
             model = smf.ols(formula, data=d).fit()
             exog = model.model.exog
-            if np.linalg.matrix_rank(exog) < exog.shape[1]:
+            if _rank(model.model.wexog_singular_values, exog.shape) < exog.shape[1]:
                 raise ValueError("singular design: some factor cells are empty")
             if model.df_resid < 1:
                 raise ValueError(f"too few trials: {len(d)} for {exog.shape[1]} parameters")
@@ -231,6 +242,13 @@ def anova_time(df: pd.DataFrame, successful_only: bool = False) -> dict[str, Any
                 "p": _num(row["PR(>F)"]),
             }
     return res
+
+
+def _rank(singular_values: np.ndarray, shape: tuple[int, int]) -> int:
+    """`np.linalg.matrix_rank` of a matrix of `shape` from its singular values (the OLS
+    fit's, by `pinv`): the same tolerance, without a second SVD of the design."""
+    tol = singular_values.max(initial=0.0) * max(shape) * np.finfo(singular_values.dtype).eps
+    return int((singular_values > tol).sum())
 
 
 def chi2_steps(df: pd.DataFrame) -> dict[str, dict[str, Any]]:

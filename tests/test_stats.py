@@ -222,6 +222,38 @@ def test_anova_singular_or_too_small_design_reports_error():
     assert stats.anova_time(one_level)["error"]
 
 
+def test_design_of_categoricals_is_the_design_of_their_strings():
+    """The ANOVA's factors as Categoricals (`stats._levels`) give patsy's design matrix
+    of the plain strings, bit for bit and column for column: levels whose string order is
+    not their numeric order (10 before 2), an object factor, a NaN orientation."""
+    import statsmodels.formula.api as smf
+
+    df = pd.concat(
+        [
+            grid(orients=(0.0, 15.0, 90.0), scale=1.5, object="concave_cube"),
+            grid(orients=(0.0, 15.0, 90.0), scale=0.5, object="concave_cube"),
+        ]
+    )
+    df["step_size_mm"] = df["step_size_mm"].map({1.0: 10.0, 5.0: 2.0})
+    for d in (df, trials([({"step_size_mm": s}, 2, 1) for s in (10.0, 2.0, 1.5)])):
+        ours, formula = stats._design(d)
+        strings = ours.assign(**{c: ours[c].astype(str) for c in ours.columns if c != "time_s"})
+        a, b = smf.ols(formula, data=ours), smf.ols(formula, data=strings)
+        assert a.exog_names == b.exog_names
+        np.testing.assert_array_equal(a.exog, b.exog)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_rank_from_singular_values_is_numpys(seed):
+    rng = np.random.default_rng(seed)
+    for rank in (0, 1, 3, 7):
+        m = rng.normal(size=(40, rank)) @ rng.normal(size=(rank, 7))
+        if seed % 2:
+            m = np.hstack([m, np.zeros((40, 2))])  # the empty cell's zero columns
+        s = np.linalg.svd(m, compute_uv=False)
+        assert stats._rank(s, m.shape) == np.linalg.matrix_rank(m) == rank
+
+
 def test_anova_constant_time_gives_none_not_nan():
     df = grid()
     df["time_s"] = 400.0

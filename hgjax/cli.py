@@ -114,11 +114,11 @@ def cmd_run(args) -> int:
         from hgjax.render import choose_gl
 
         choose_gl()
-    from hgjax.host.workers import report_workers
+    from hgjax.host.workers import picture_workers
 
     t_start = time.perf_counter()
     # First: the workers' imports run beside ours, the compile and the trials.
-    with (report_workers() if reports else None) or contextlib.nullcontext() as workers:
+    with (picture_workers() if pictures else None) or contextlib.nullcontext() as workers:
         from hgjax.host.runner import run_sweep
 
         out = run_sweep(
@@ -129,7 +129,6 @@ def cmd_run(args) -> int:
             progress=not args.no_progress,
             process=process,
             report=reports and not pictures,
-            workers=workers,
         )
         if pictures:  # the typical trials' pictures first: the report links them
             _pictures_and_report(out, sweep, workers, t_start)
@@ -152,7 +151,7 @@ def _pictures_and_report(out: Path, sweep, workers, t_start: float) -> None:
         print(f"pictures: none drawn ({err})", file=sys.stderr)
         drawn = []
     t_report = time.perf_counter()
-    write_report(out, workers)
+    write_report(out)
     t_end = time.perf_counter()
     info = json.loads((out / "run.json").read_text())
     compiled = "" if info.get("compile_s") is None else f"compile {info['compile_s']:.1f} s, "
@@ -178,11 +177,17 @@ def cmd_show(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from hgjax.analysis.report import write_report
-    from hgjax.host.workers import report_workers
+    from hgjax import profile
 
-    with report_workers() or contextlib.nullcontext() as workers:
-        print(f"wrote {write_report(Path(args.dir), workers)}")
+    if args.profile:
+        profile.start()
+    with profile.part("report"):
+        with profile.part("report/import"):
+            from hgjax.analysis.report import write_report
+
+        print(f"wrote {write_report(Path(args.dir))}")
+    if profile.enabled():
+        print(profile.table(total=profile.since_import()), file=sys.stderr)
     return 0
 
 
@@ -245,6 +250,9 @@ def parser() -> argparse.ArgumentParser:
 
     rep = sub.add_parser("report", help="rebuild summary, statistics, figures and report.md")
     rep.add_argument("dir", help="a run directory holding trials.parquet")
+    rep.add_argument(
+        "--profile", action="store_true", help="print where the time went, by part, on stderr"
+    )
     rep.set_defaults(func=cmd_report)
 
     sh = sub.add_parser("show", help="draw one trial of a run: its contacts, residuals, the hand")

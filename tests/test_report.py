@@ -1,6 +1,8 @@
 """write_report end to end on a synthetic but realistic sweep."""
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pandas as pd
@@ -161,57 +163,27 @@ def test_degenerate_experiment_still_reports(tmp_path):
     assert (tmp_path / "size_time.png").read_bytes()[:8] == PNG_MAGIC
 
 
-def test_workers_write_the_same_files(report_dir, tmp_path):
-    """Worker processes (statistics and figures side by side, biggest experiment first)
-    write byte for byte what one process writes job after job."""
-    from hgjax.host.workers import Workers
-
+def test_the_report_command_imports_no_jax_and_prints_its_parts(report_dir, tmp_path):
+    """`hgjax report --profile` of a run that is no sensitivity sweep: the report's parts
+    on stderr, and neither JAX nor the mesh builders imported (2 s of its start)."""
     run, _ = report_dir
     for name in ("trials.parquet", "run.json", "sweep.toml"):
         (tmp_path / name).write_bytes((run / name).read_bytes())
-    with Workers(["hgjax.analysis.report"], 2) as workers:
-        write_report(tmp_path, workers)
-    written = sorted(p.name for p in run.iterdir())
-    assert sorted(p.name for p in tmp_path.iterdir()) == written
-    for name in written:
-        assert (tmp_path / name).read_bytes() == (run / name).read_bytes(), name
-
-
-def test_broken_workers_leave_the_report_to_this_process(report_dir, tmp_path, capsys):
-    """Workers that died (a main module that cannot be imported again, memory) cost the
-    speed, not the report: the same files, and one line saying so."""
-    from concurrent.futures.process import BrokenProcessPool
-
-    class Dead:
-        def submit(self, *job):
-            raise BrokenProcessPool("a child process terminated abruptly")
-
-    run, _ = report_dir
-    for name in ("trials.parquet", "run.json", "sweep.toml"):
-        (tmp_path / name).write_bytes((run / name).read_bytes())
-    write_report(tmp_path, Dead())
-    assert capsys.readouterr().err.strip() == (
-        "report: its worker processes died; writing it here instead"
+    code = (
+        "import sys; from hgjax.cli import main; rc = main(['report', sys.argv[1], '--profile']);"
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'jax', 'trimesh', 'mujoco'}));"
+        "sys.exit(rc)"
     )
+    r = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines() == [f"wrote {tmp_path / 'report.md'}", "[]"]
+    parts = [line.split()[0] for line in r.stderr.splitlines()]
+    assert parts == [
+        "report", "import", "load", "statistics", "figures", "success", "success_map", "time",
+        "markdown", "total",
+    ]  # fmt: skip
     for name in sorted(p.name for p in run.iterdir()):
         assert (tmp_path / name).read_bytes() == (run / name).read_bytes(), name
-
-
-def _blas_threads() -> list[int]:
-    import numpy as np
-    from threadpoolctl import threadpool_info
-
-    np.linalg.svd(np.ones((64, 64)))  # BLAS and LAPACK loaded
-    return [pool["num_threads"] for pool in threadpool_info()]
-
-
-def test_workers_run_one_blas_thread_each():
-    """N workers on N cores must not each start N BLAS threads (they thrash)."""
-    from hgjax.host.workers import Workers
-
-    with Workers(["hgjax.analysis.report"], 2) as workers:
-        threads = workers.submit(_blas_threads).result()
-    assert threads and set(threads) == {1}, threads
 
 
 MINE = "mylab.laws:hysteresis"

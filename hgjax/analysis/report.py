@@ -11,13 +11,13 @@ from __future__ import annotations
 import json
 import os
 import sys
-from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 from threadpoolctl import threadpool_limits
 
+from hgjax import profile
 from hgjax.analysis import sensitivity
 from hgjax.analysis.figures import draw, figure_jobs, figure_stem, save
 from hgjax.analysis.pictures import markdown, typical_pictures
@@ -36,22 +36,23 @@ from hgjax.analysis.stats import (
 from hgjax.analysis.study import STUDY_EFFECTS, study_rows, verdict_counts
 from hgjax.errors import UserError
 from hgjax.files import atomic_write
-from hgjax.host.workers import ONE_THREAD, Workers
+from hgjax.host.workers import ONE_THREAD
 from hgjax.names import CONVEX, SWITCHING, controller_label
 
 NUMERIC_COLUMNS = ("scale", "step_size_mm", "orientation_deg", "time_s", "n_probes")
 
 
-def write_report(run_dir: str | os.PathLike, workers: Workers | None = None) -> Path:
+def write_report(run_dir: str | os.PathLike) -> Path:
     """Write the statistics, figures and markdown report of a run.
+
+    One process, one job after another: on the 2-core CPU the study's report took less
+    time so than in two worker processes, whose start and second set of imports (pandas,
+    statsmodels, matplotlib) cost more than they saved once the figures and the ANOVAs
+    were cut down (PERFORMANCE.md, v9).
 
     Args:
         run_dir: a run directory holding `trials.parquet` (and optionally `run.json`
             with keys `wall_s`, `device`).
-        workers: processes to compute the statistics and draw the figures in, side by
-            side (`workers.report_workers`; default: one after another, here). The
-            statistics use one BLAS thread either way, so the files are the same bytes
-            whatever the machine's cores (threaded BLAS changes the last digits).
 
     Returns:
         The path of `report.md`.
@@ -61,36 +62,28 @@ def write_report(run_dir: str | os.PathLike, workers: Workers | None = None) -> 
             lacks a required column.
     """
     run = Path(run_dir)
-    df = load_trials(run)
+    with profile.part("report/load"):
+        df = load_trials(run)
     experiments = by_experiment(df)
-    # Each job: (its experiment, function, arguments...).
-    jobs = [(e, experiment_stats, g) for e, g in experiments.items()]
-    jobs += [(job[2], draw, *job) for job in figure_jobs(df, run)]
-    results = None
-    if workers is not None:
-        # The jobs of the biggest experiments first, so that the last to start is short.
-        order = sorted(range(len(jobs)), key=lambda i: -len(experiments[jobs[i][0]]))
-        try:
-            futures = {i: workers.submit(*jobs[i][1:]) for i in order}
-            results = [futures[i].result() for i in range(len(jobs))]
-        except BrokenProcessPool:
-            print("report: its worker processes died; writing it here instead", file=sys.stderr)
-    if results is None:
-        with threadpool_limits(ONE_THREAD):  # as in a worker: the same bits either way
-            results = [fn(*args) for _, fn, *args in jobs]
-    stats = dict(zip(experiments, results[: len(experiments)], strict=True))
-    figures = results[len(experiments) :]
-    _write_text(run / "summary.csv", summary_table(df).to_csv(index=False))
-    _write_text(run / "stats.json", json.dumps(stats, indent=2, allow_nan=False) + "\n")
-    with threadpool_limits(ONE_THREAD):  # its ANOVA: the same bits on any machine
+    # One BLAS thread: threaded LAPACK changes the ANOVAs' last digits with the number
+    # of cores, and one thread gives the same files on every machine.
+    with profile.part("report/statistics"), threadpool_limits(ONE_THREAD):
+        stats = {e: experiment_stats(g) for e, g in experiments.items()}
         study = study_rows(df)
-    if study:
-        _write_text(run / "study.json", json.dumps(study, indent=2, allow_nan=False) + "\n")
-    typical = {e: typical_pictures(run, e) for e in experiments}
-    md = render_report(df, stats, [p.name for p in figures], _run_info(run), study, typical)
-    md += _sensitivity(run, df)
-    path = run / "report.md"
-    _write_text(path, md)
+        summary = summary_table(df)
+    with profile.part("report/figures"):
+        figures = [draw(*job) for job in figure_jobs(df, run)]
+    with profile.part("report/markdown"):
+        _write_text(run / "summary.csv", summary.to_csv(index=False))
+        _write_text(run / "stats.json", json.dumps(stats, indent=2, allow_nan=False) + "\n")
+        if study:
+            text = json.dumps(study, indent=2, allow_nan=False) + "\n"
+            _write_text(run / "study.json", text)
+        typical = {e: typical_pictures(run, e) for e in experiments}
+        md = render_report(df, stats, [p.name for p in figures], _run_info(run), study, typical)
+        md += _sensitivity(run, df)
+        path = run / "report.md"
+        _write_text(path, md)
     return path
 
 

@@ -21,7 +21,6 @@ import pandas as pd
 
 from hgjax.host import checks, columns, controllers, program, rundir
 from hgjax.host.sweep import Sweep
-from hgjax.host.workers import Workers
 from hgjax.trial import rollout
 from hgjax.trial.params import ControllerParams
 
@@ -34,7 +33,6 @@ def run_sweep(
     process: tuple[int, int] = (0, 1),
     report: bool = True,
     lanes: int | None = None,
-    workers: Workers | None = None,
 ) -> Path:
     """Run every trial of `sweep` that `out` lacks, then write the table and report.
 
@@ -48,8 +46,6 @@ def run_sweep(
         directory (multi-host); each runs every count-th chunk.
       report: write summary, statistics, figures and report.md at the end.
       lanes: lanes of the lane pool that steps each chunk (default: `default_lanes`).
-      workers: `workers.report_workers()` to write the report in (default: this process).
-        Started before the run, their imports overlap its compile and trials.
 
     Raises:
       UserError: the sweep cannot run (`checks`), or `out` holds another run.
@@ -95,7 +91,7 @@ def run_sweep(
     if sweep.record:
         write_records(out, sweep, trials, model, keys, names)
     if report:
-        _report(out, workers, t_start, info["compile_s"], len(trials))
+        _report(out, t_start, info["compile_s"], len(trials))
     return out
 
 
@@ -143,11 +139,11 @@ def _progress(sweep: Sweep, total: int, show: bool):
     return tqdm(total=total, unit="trial", disable=not show, desc=sweep.name, dynamic_ncols=True)
 
 
-def _report(out: Path, workers, t_start: float, compile_s: float | None, n: int) -> None:
+def _report(out: Path, t_start: float, compile_s: float | None, n: int) -> None:
     from hgjax.analysis.report import write_report
 
     t_report = time.perf_counter()
-    write_report(out, workers)
+    write_report(out)
     t_end = time.perf_counter()
     compiled = "" if compile_s is None else f"compile {compile_s:.1f} s, "
     print(

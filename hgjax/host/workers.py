@@ -1,8 +1,10 @@
 """Worker processes that start fast: forked from a server that imported their modules once.
 
-`report_workers()` gives the ones `report.write_report` computes statistics and draws
-figures in. This module imports nothing heavy, so a command can start the workers first
-and let their imports run beside its own start-up, compile and trials.
+`picture_workers()` gives the ones `seeing.write_typical` draws the typical trials'
+pictures in, at the end of `hgjax run`. This module imports nothing heavy, so the
+command can start the workers first and let their imports run beside its own start-up,
+compile and trials. (The report itself is written in the command's process: once its
+figures and ANOVAs were cut down, workers cost it more than they saved.)
 """
 
 from __future__ import annotations
@@ -16,23 +18,23 @@ import signal
 import threading
 from concurrent.futures import Future, ProcessPoolExecutor
 
-REPORT_MIN_CORES = 2
-"""`report_workers` starts worker processes on machines of at least this many cores
-(on the 2-core CPU the study's report took 5.9 s in 2 workers, 8.4 s in the caller)."""
+MIN_CORES = 2
+"""`picture_workers` starts worker processes on machines of at least this many cores."""
 
 
 ONE_THREAD = 1
 """BLAS/OpenMP threads of a worker process (`threadpoolctl`). N workers on N cores each
 starting N threads of their own thrash: on the 2-core CPU the serial reference on 2
 processes ran 15.6 trials/s with the default threads, 22.4 with one each; the study's
-statistics took 1.9 s with the default threads, 1.0 s with one, in a single process."""
+statistics took 1.9 s with the default threads, 1.0 s with one, in a single process; and
+with one thread they are the same bits on every machine."""
 
 
 class Workers:
     """A pool of processes forked from a server that has imported `modules`.
 
-    No worker pays those imports (pandas, statsmodels and matplotlib for a report: about
-    3 s on one core), and the server's own import runs while the caller goes on; so
+    No worker pays those imports (MuJoCo, pandas and matplotlib for the pictures), and
+    the server's own import runs while the caller goes on; so
     does the caller's, in a thread of its own. Each worker has `ONE_THREAD`, ignores
     Ctrl-C (the caller gets it; `close` stops them) and exits with its caller, even one
     killed outright. As with any `multiprocessing` pool, each worker imports the
@@ -67,11 +69,11 @@ class Workers:
         self.close()
 
 
-def report_workers() -> Workers | None:
-    """`Workers` for `report.write_report`, as many as the cores; None (the report is
-    written job after job, in the caller) on a machine of fewer than `REPORT_MIN_CORES`."""
+def picture_workers() -> Workers | None:
+    """`Workers` for `seeing.write_typical`, as many as the cores; None (the pictures are
+    drawn one after another, in the caller) on a machine of fewer than `MIN_CORES`."""
     cores = os.cpu_count() or 1
-    return Workers(["hgjax.analysis.report"], cores) if cores >= REPORT_MIN_CORES else None
+    return Workers(["hgjax.seeing"], cores) if cores >= MIN_CORES else None
 
 
 def one_thread() -> None:

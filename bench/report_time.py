@@ -1,0 +1,123 @@
+"""How long `hgjax report RUN_DIR` takes, as a user sees it, at HEAD and at another revision.
+
+Usage: python bench/report_time.py RUN_DIR [--against REV] [--repeats N]
+
+Both revisions are exported with `git archive` into a temporary folder and run from
+there (`PYTHONPATH` set to it), so the measure is of committed code, not of whatever the
+working tree holds. Each run is a fresh `python -m hgjax.cli report` process on its own
+copy of the run's inputs (`trials.parquet`, `run.json`, `sweep.toml`, the typical
+trials' pictures), the two revisions taking turns, so that a machine whose load changes
+slows both alike. The wall time is the whole process: interpreter start, imports, the
+report; the CPU time is that of the process and its children (user + system), which
+another job on the machine changes less than the wall time. With `HGJAX_PROFILE=1` a
+revision that has `hgjax.profile` parts in its report prints them; their medians are
+shown per revision.
+
+Measure on a quiet machine, or read only the ratio: both sides share whatever else runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import resource
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+INPUTS = ("trials.parquet", "run.json", "sweep.toml", "trials")
+"""What `hgjax report` reads from a run directory; everything else it writes."""
+PART = re.compile(r"^(?P<label>\s*\S.*?)\s+(?P<seconds>[0-9.]+) s$")
+
+
+def export(rev: str, into: Path) -> Path:
+    """The tree of `rev`, as `git archive` gives it, under `into/rev`."""
+    tree = into / rev.replace("/", "_")
+    tree.mkdir()
+    archive = subprocess.run(["git", "archive", rev], check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
+    return tree
+
+
+def copy_inputs(run: Path, into: Path) -> Path:
+    into.mkdir()
+    for name in INPUTS:
+        src = run / name
+        if src.is_dir():
+            shutil.copytree(src, into / name)
+        elif src.is_file():
+            shutil.copy2(src, into / name)
+    return into
+
+
+def time_report(tree: Path, run: Path) -> tuple[float, float, list[tuple[str, float]]]:
+    """Wall and CPU seconds of one `hgjax report` process, and the profile parts it
+    printed."""
+    env = {**os.environ, "PYTHONPATH": str(tree), "HGJAX_PROFILE": "1"}
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t = time.perf_counter()
+    done = subprocess.run(
+        [sys.executable, "-m", "hgjax.cli", "report", str(run)],
+        cwd=tree,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+    if done.returncode:
+        raise SystemExit(f"report_time: {tree.name}: hgjax report failed:\n{done.stderr}")
+    parts = [
+        (m["label"], float(m["seconds"]))
+        for line in done.stderr.splitlines()
+        if (m := PART.match(line))
+    ]
+    return wall, cpu, parts
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("run", type=Path, help="a finished run directory (it is only read)")
+    p.add_argument("--against", default="8dee920", help="the other revision (default 8dee920)")
+    p.add_argument("--repeats", type=int, default=3, help="runs of each revision (default 3)")
+    args = p.parse_args()
+    if not (args.run / "trials.parquet").is_file():
+        raise SystemExit(f"report_time: {args.run}: no trials.parquet")
+    revs = ["HEAD", args.against]
+    names = {rev: subprocess.check_output(["git", "rev-parse", "--short", rev], text=True).strip()
+             for rev in revs}  # fmt: skip
+    walls: dict[str, list[float]] = {rev: [] for rev in revs}
+    cpus: dict[str, list[float]] = {rev: [] for rev in revs}
+    parts: dict[str, dict[str, list[float]]] = {rev: {} for rev in revs}
+    with tempfile.TemporaryDirectory(prefix="report_time-") as tmp:
+        trees = {rev: export(rev, Path(tmp)) for rev in revs}
+        for i in range(args.repeats):
+            for rev in revs:
+                run = copy_inputs(args.run, Path(tmp) / f"run-{names[rev]}-{i}")
+                wall, cpu, got = time_report(trees[rev], run)
+                walls[rev].append(wall)
+                cpus[rev].append(cpu)
+                for label, seconds in got:
+                    parts[rev].setdefault(label, []).append(seconds)
+                print(f"{rev} ({names[rev]}) run {i + 1}: {wall:.2f} s wall, {cpu:.2f} s CPU",
+                      flush=True)  # fmt: skip
+    print()
+    for rev in revs:
+        print(f"{rev} ({names[rev]}): median {statistics.median(walls[rev]):.2f} s wall "
+              f"(of {', '.join(f'{w:.2f}' for w in walls[rev])}), "
+              f"{statistics.median(cpus[rev]):.2f} s CPU")  # fmt: skip
+        for label, seconds in parts[rev].items():
+            print(f"  {label:<24} {statistics.median(seconds):7.3f} s")
+    for name, t in (("wall", walls), ("CPU", cpus)):
+        ratio = statistics.median(t[args.against]) / statistics.median(t["HEAD"])
+        print(f"{args.against} / HEAD, {name}: {ratio:.2f}x")
+
+
+if __name__ == "__main__":
+    main()

@@ -19,6 +19,7 @@ from matplotlib.cbook import boxplot_stats
 from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
+from PIL import Image
 from statsmodels.stats.proportion import proportion_confint
 
 from hgjax import profile
@@ -28,8 +29,9 @@ from hgjax.names import CONVEX, SWITCHING, controller_label
 
 DPI = 120
 PNG_LEVEL = 3
-"""zlib level of the PNGs (Pillow's default is 6): on the study's 16 figures it took half
-the encoding time, for files 2-15% larger."""
+"""zlib level of the PNGs (Pillow's default is 6). Saved as RGB, without matplotlib's
+alpha channel (the figures are opaque): on the study's 16 figures the encoding took
+half the time of RGBA at level 6, for files about as large."""
 # Okabe–Ito: orange and blue stay distinct under every common colour-vision deficiency.
 COLOURS = {CONVEX: "#E69F00", SWITCHING: "#0072B2"}
 EXTRA_COLOURS = ["#009E73", "#CC79A7", "#D55E00", "#56B4E9"]
@@ -313,9 +315,12 @@ def _figure(
     return fig
 
 
-_PNG = {"compress_level": PNG_LEVEL}
-
-
 def save(fig: Figure, path: Path) -> Path:
-    """Save as a PNG, atomically: a reader never sees a half-written one."""
-    return atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=DPI, pil_kwargs=_PNG))
+    """Save as a PNG of the figure's own resolution (every figure here is made at
+    `DPI`), atomically: a reader never sees a half-written one."""
+    fig.canvas.draw()
+    rgb = Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3])
+    dpi = (fig.dpi, fig.dpi)
+    return atomic_write(
+        path, lambda tmp: rgb.save(tmp, format="png", compress_level=PNG_LEVEL, dpi=dpi)
+    )

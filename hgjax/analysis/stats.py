@@ -62,11 +62,10 @@ def body_labels(df: pd.DataFrame) -> pd.Series:
     The `size` experiment has one object name at two scales, so the object factor
     must be the (object, scale) pair, not the name alone.
     """
-    labels = [
-        o if math.isclose(s, 1.0) else f"{o} x{s:g}"
-        for o, s in zip(df["object"].astype(str), df["scale"].astype(float), strict=True)
-    ]
-    return pd.Series(labels, index=df.index, dtype=object)
+    pairs = pd.MultiIndex.from_arrays([df["object"].astype(str), df["scale"].astype(float)])
+    codes, uniques = pairs.factorize()  # a label per pair, not per row: 15k rows are slow
+    labels = [o if math.isclose(s, 1.0) else f"{o} x{s:g}" for o, s in uniques]
+    return pd.Series(np.array(labels, dtype=object)[codes], index=df.index, dtype=object)
 
 
 def experiment_order(experiments: Any) -> list[str]:
@@ -82,7 +81,7 @@ def has_orientation(df: pd.DataFrame) -> bool:
 
 def controllers_in(df: pd.DataFrame) -> list[str]:
     """Controllers present, the study's two first, others after in sorted order."""
-    present = set(df["controller"].astype(str))
+    present = set(df["controller"].astype(str).unique())
     return [c for c in CONTROLLERS if c in present] + sorted(present - set(CONTROLLERS))
 
 
@@ -189,8 +188,11 @@ def _design(df: pd.DataFrame) -> tuple[pd.DataFrame, str]:
 
 def _levels(names: pd.Series) -> pd.Categorical:
     """A factor's values as a Categorical whose categories are its names in sorted order
-    (the order patsy gives the levels of strings, so the same columns in the same order)."""
-    return pd.Categorical(names.to_numpy(), categories=sorted(set(names)))
+    (the order patsy gives the levels of strings, so the same columns in the same order),
+    held as Python strings: patsy walks every value, and pandas' Arrow-backed strings are
+    slow to walk one by one."""
+    codes, uniques = pd.factorize(names, sort=True)
+    return pd.Categorical.from_codes(codes, categories=pd.Index(list(uniques), dtype=object))
 
 
 def anova_time(df: pd.DataFrame, successful_only: bool = False) -> dict[str, Any]:
@@ -338,7 +340,7 @@ def paired_outcomes(df: pd.DataFrame) -> dict[str, Any]:
         pairs, alike, switching_only, convex_only, p (None without discordant pairs or
         without both controllers).
     """
-    if not set(CONTROLLERS) <= set(df["controller"].astype(str)):
+    if not set(CONTROLLERS) <= set(df["controller"].astype(str).unique()):
         return {"pairs": 0, "alike": 0, "switching_only": 0, "convex_only": 0, "p": None}
     by = {c: df[df["controller"] == c] for c in CONTROLLERS}
     keys = [k for k in PAIR_KEYS if k in df.columns]

@@ -359,7 +359,7 @@ def study_rows(df: pd.DataFrame, findings: tuple[Finding, ...] = FINDINGS) -> li
         p (float or None), holds (True, False, or None where not run) and values (our
         numbers); [] when no experiment of the study ran.
     """
-    present = set(df["experiment"].astype(str))
+    present = set(df["experiment"].astype(str).unique())
     rows = []
     for f in findings:
         if f.experiment not in present:

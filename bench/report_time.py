@@ -8,10 +8,11 @@ working tree holds. Each run is a fresh `python -m hgjax.cli report` process on 
 copy of the run's inputs (`trials.parquet`, `run.json`, `sweep.toml`, the typical
 trials' pictures), the two revisions taking turns, so that a machine whose load changes
 slows both alike. The wall time is the whole process: interpreter start, imports, the
-report; the CPU time is that of the process and its children (user + system), which
-another job on the machine changes less than the wall time. With `HGJAX_PROFILE=1` a
-revision that has `hgjax.profile` parts in its report prints them; their medians are
-shown per revision.
+report; the CPU time (user + system) is that of the process and of the children it
+waited for: worker processes that exit after it (a revision's forkserver pool) are left
+out, so compare CPU times only between revisions that write the report in one process.
+With `HGJAX_PROFILE=1` a revision that has `hgjax.profile` parts in its report prints
+them; their medians are shown per revision.
 
 Measure on a quiet machine, or read only the ratio: both sides share whatever else runs.
 """
@@ -114,9 +115,8 @@ def main() -> None:
               f"{statistics.median(cpus[rev]):.2f} s CPU")  # fmt: skip
         for label, seconds in parts[rev].items():
             print(f"  {label:<24} {statistics.median(seconds):7.3f} s")
-    for name, t in (("wall", walls), ("CPU", cpus)):
-        ratio = statistics.median(t[args.against]) / statistics.median(t["HEAD"])
-        print(f"{args.against} / HEAD, {name}: {ratio:.2f}x")
+    ratio = statistics.median(walls[args.against]) / statistics.median(walls["HEAD"])
+    print(f"{args.against} / HEAD, wall: {ratio:.2f}x")
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from PIL import Image
 from scipy import stats as sps
 
 from hgjax.analysis import sensitivity
@@ -122,5 +123,7 @@ def test_the_report_of_a_sensitivity_run_has_its_figure_and_table(tmp_path):
     table = pd.read_csv(tmp_path / "sensitivity.csv")
     assert list(table["parameter"]) == ["tau_m", "tau_m"]
     assert list(table["baseline"]) == [True, False]
-    png = (tmp_path / "sensitivity.png").read_bytes()
-    assert png.startswith(b"\x89PNG") and len(png) > 20_000
+    with Image.open(tmp_path / "sensitivity.png") as png:  # a figure drawn, not a blank
+        assert png.format == "PNG" and min(png.size) > 300
+        ink = (np.asarray(png.convert("L")) < 128).mean()
+    assert ink > 0.01, ink

@@ -119,7 +119,7 @@ def test_hand_alone_compiles(hand, hand_c):
     assert (model.jnt_type == mujoco.mjtJoint.mjJNT_HINGE).all()
     assert (info.lower < info.upper).all() and len(info.lower) == 8
     assert (model.site_bodyid[info.tip_site] == info.distal_body).all()
-    assert hand.model.nq == 8
+    assert hand.qpos0.shape == (2, scene.DOFS_PER_FINGER)
     mujoco.mj_forward(model, mujoco.MjData(model))
 
 
@@ -133,28 +133,30 @@ def test_concave_cube_volume_is_well_below_its_hull():
 
 
 def test_kinematics_and_jacobian_match_mujoco_c(hand, hand_c):
-    """MJX kinematics, the link points and IK's hinge Jacobian at the fingertips against
-    MuJoCo C (`mj_kinematics`, `mj_comPos`, `mj_jac`). The Jacobian of a tip is zero on
-    the other finger's DoFs, so each finger's own 4 columns are all of it."""
+    """The hinge chains' forward kinematics, the link points and IK's hinge Jacobian at the
+    fingertips against MuJoCo C (`mj_kinematics`, `mj_comPos`, `mj_jac`). The Jacobian of
+    a tip is zero on the other finger's DoFs, so each finger's own 4 columns are all of it."""
     model, info = hand_c
     q = _random_q(info, 16, seed=0)
     n = scene.DOFS_PER_FINGER
+    bodies = model.jnt_bodyid[info.joint]
 
     @jax.jit
     @jax.vmap
-    def mjx_side(q):
-        d = mjx.kinematics(hand.model, mjx.make_data(hand.model).replace(qpos=q))
-        tips = d.site_xpos[hand.tip_site]
+    def chain_side(q):
+        frames = kinematics.forward(hand, q)
         return {
-            "xpos": d.xpos,
-            "xquat": d.xquat,
-            "site_xpos": d.site_xpos,
+            "xanchor": frames.anchor,
+            "xaxis": frames.axis,
+            "xpos": frames.pos,
             "fingertips": kinematics.link_points(hand, q)[:, -1],
             "link_points": kinematics.link_points(hand, q),
-            "jacp": jnp.stack([kinematics.hinge_jacobian(hand, d, i, tips[i]) for i in range(2)]),
+            "jacp": jnp.stack(
+                [kinematics.hinge_jacobian(frames, i, frames.tip[i]) for i in range(2)]
+            ),
         }
 
-    got = mjx_side(jnp.asarray(q, jnp.float32))
+    got = chain_side(jnp.asarray(q, jnp.float32))
     want = {key: [] for key in got}
     for qi in q:
         d = _c_kinematics(model, qi)
@@ -167,13 +169,35 @@ def test_kinematics_and_jacobian_match_mujoco_c(hand, hand_c):
             other = np.delete(jacp[i], np.s_[i * n : (i + 1) * n], axis=1)
             assert np.all(other == 0)
         tips = d.site_xpos[info.tip_site]
-        want["xpos"].append(d.xpos.copy())
-        want["xquat"].append(d.xquat.copy())
-        want["site_xpos"].append(d.site_xpos.copy())
+        want["xanchor"].append(d.xanchor[info.joint])
+        want["xaxis"].append(d.xaxis[info.joint])
+        want["xpos"].append(d.xpos[bodies])
         want["fingertips"].append(tips)
         want["link_points"].append(np.concatenate([d.xpos[info.link_body], tips[:, None]], axis=1))
         want["jacp"].append(np.stack([jacp[i][:, i * n : (i + 1) * n] for i in range(2)]))
     assert_tree_close(got, {k: np.stack(v) for k, v in want.items()}, "kinematics", atol=POS_TOL)
+
+
+def test_kinematics_equals_mjx_bit_for_bit(hand, hand_c):
+    """`forward` is `mjx.kinematics` of the hand written for its hinge chains: the same
+    floats, so trials through either are the same trials."""
+    model, info = hand_c
+    mx = mjx.put_model(model)
+    q = jnp.asarray(_random_q(info, 32, seed=2), jnp.float32)
+
+    @jax.jit
+    @jax.vmap
+    def mjx_side(q):
+        d = mjx.kinematics(mx, mjx.make_data(mx).replace(qpos=q))
+        bodies = jnp.asarray(model.jnt_bodyid[info.joint])
+        joints, tips = jnp.asarray(info.joint), jnp.asarray(info.tip_site)
+        return kinematics.Frames(
+            d.xanchor[joints], d.xaxis[joints], d.xpos[bodies], d.site_xpos[tips]
+        )
+
+    got = jax.jit(jax.vmap(lambda q: kinematics.forward(hand, q)))(q)
+    for name, a, b in zip(kinematics.Frames._fields, got, mjx_side(q), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=name)
 
 
 @pytest.mark.parametrize("n", [3, 4])

@@ -1,24 +1,25 @@
-"""Finger kinematics through MJX: forward kinematics, IK, and the points of each link.
+"""Finger kinematics: forward kinematics of the hinge chains, IK, and the points of each link.
 
-The hand is fixed and the object never enters its kinematics, so one MJX model of the
-hand serves every scene. Fingertip targets are reached by damped least squares on each
-finger's 4-DOF chain, clamped to the joint limits; a target left farther than `ik_tol`
-is out of reach. Each iteration is one `mjx.kinematics`; the Jacobian comes from the
-joint axes and anchors it computes (every joint of the hand is a hinge), which is what
-`mjx.jac` gives without the centre-of-mass pass (`mjx.com_pos`) it needs.
+The hand is fixed and the object never enters its kinematics, so one hand serves every
+scene. Each finger is a serial chain of hinged bodies below a fixed base; `forward` walks
+it with MJX's own formulas (`mjx.kinematics` for a hinge: the body's frame from its
+parent's, the anchor and axis, then the joint's rotation), in MJX's order and dtype, so it
+gives MJX's floats bit for bit. Written for this chain alone it is a few dozen operations
+where `mjx.kinematics` of the whole model is thousands (every body, geom and site of any
+joint type, and a full `mjx.Data`), which made it most of the compiled trial program.
+Fingertip targets are reached by damped least squares on each finger's 4-DOF chain,
+clamped to the joint limits; a target left farther than `ik_tol` is out of reach. The
+Jacobian comes from the hinges' world axes and anchors: what `mjx.jac` gives without the
+centre-of-mass pass it needs.
 """
 
 from __future__ import annotations
 
-import contextlib
-import io
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-
-with contextlib.redirect_stdout(io.StringIO()):  # MJX prints a line per missing optional backend
-    from mujoco import mjx
+import numpy as np
 
 from scenes import scene
 
@@ -32,49 +33,128 @@ IK_DAMPING = 1e-3
 
 
 class Hand(NamedTuple):
-    """The MJX hand and the ids the rollout needs."""
+    """The hand's fingers as hinge chains (k fingers, n hinged bodies each, base to tip),
+    in MJX's dtype (float32), and the joint limits."""
 
-    model: mjx.Model
-    tip_site: jnp.ndarray  # (k,) int32
-    link_body: jnp.ndarray  # (k, 3) int32: proximal, middle, distal
-    joint: jnp.ndarray  # (k, n) int32: each finger's hinges, in dof order
-    lower: jnp.ndarray  # (nq,) rad
+    base_pos: jnp.ndarray  # (k, 3) world position of each finger's base (its first body's parent)
+    base_quat: jnp.ndarray  # (k, 4) world orientation of the base, wxyz
+    body_pos: jnp.ndarray  # (k, n, 3) each hinged body's position in its parent's frame
+    body_quat: jnp.ndarray  # (k, n, 4) its orientation there
+    jnt_pos: jnp.ndarray  # (k, n, 3) its hinge's anchor in the body's frame
+    jnt_axis: jnp.ndarray  # (k, n, 3) its hinge's unit axis in the body's frame
+    qpos0: jnp.ndarray  # (k, n) the joint angles at which the bodies sit as in the model
+    tip_pos: jnp.ndarray  # (k, 3) the fingertip site in the last body's frame
+    lower: jnp.ndarray  # (nq,) rad; q is finger-major: finger i's hinges are q[i n : (i + 1) n]
     upper: jnp.ndarray  # (nq,) rad
 
 
 def make_hand() -> Hand:
+    """The hand of `scenes/hand.xml` (`scene.hand_model`) as hinge chains.
+
+    Raises ValueError for a hand that is not k serial chains of one hinge per body, the
+    link bodies of `scene.hand_info` the last three of each and its tip site on the last.
+    """
     m = scene.hand_model()
     info = scene.hand_info(m)
+    chains = info.joint  # (k, n) joint ids, dof order
+    bodies = m.jnt_bodyid[chains]
+    serial = (m.body_parentid[bodies[:, 1:]] == bodies[:, :-1]).all()
+    one_each = len(set(bodies.ravel())) == bodies.size
+    in_order = (m.jnt_qposadr[chains] == np.arange(chains.size).reshape(chains.shape)).all()
+    links = (info.link_body == bodies[:, -3:]).all()
+    tips = (m.site_bodyid[info.tip_site] == bodies[:, -1]).all()
+    if not (serial and one_each and in_order and links and tips):
+        raise ValueError("the hand must be serial chains of one hinge per body, tips on the last")
+    base = m.body_parentid[bodies[:, 0]]
+    if (m.body_jntnum[base] != 0).any() or (m.body_parentid[base] != 0).any():
+        raise ValueError("each finger's base must be a fixed body of the world")
+    f32 = lambda a: jnp.asarray(np.asarray(a, np.float32))  # noqa: E731  MJX's dtype
+    # A fixed body of the world sits where its own offset puts it: MJX's products with the
+    # world's identity frame give these same bits.
     return Hand(
-        model=mjx.put_model(m),
-        tip_site=jnp.asarray(info.tip_site),
-        link_body=jnp.asarray(info.link_body),
-        joint=jnp.asarray(info.joint),
+        base_pos=f32(m.body_pos[base]),
+        base_quat=f32(m.body_quat[base]),
+        body_pos=f32(m.body_pos[bodies]),
+        body_quat=f32(m.body_quat[bodies]),
+        jnt_pos=f32(m.jnt_pos[chains]),
+        jnt_axis=f32(m.jnt_axis[chains]),
+        qpos0=f32(m.qpos0[m.jnt_qposadr[chains]]),
+        tip_pos=f32(m.site_pos[info.tip_site]),
         lower=jnp.asarray(info.lower),
         upper=jnp.asarray(info.upper),
     )
 
 
-@jax.jit  # traced once, then reused by every call site (first touch, probe): half the trace
-def _data(hand: Hand, q: jnp.ndarray) -> mjx.Data:
-    d = mjx.make_data(hand.model).replace(qpos=q.astype(hand.model.qpos0.dtype))
-    return mjx.kinematics(hand.model, d)
+def _rotate(vec, quat):
+    """vec (3,) rotated by the unit quaternion quat (4,): `mjx` `math.rotate`, term for term."""
+    s, u = quat[0], quat[1:]
+    r = 2 * (jnp.dot(u, vec) * u) + (s * s - jnp.dot(u, u)) * vec
+    return r + 2 * s * jnp.cross(u, vec)
 
 
-def hinge_jacobian(hand: Hand, d: mjx.Data, finger: int, point: jnp.ndarray) -> jnp.ndarray:
-    """d point / d q (3, n) of a point moving with `finger`'s distal link, over that
-    finger's n hinges: column j is axis_j × (point − anchor_j), from `mjx.kinematics`."""
-    joint = hand.joint[finger]
-    return jnp.cross(d.xaxis[joint], point - d.xanchor[joint]).T
+def _quat_mul(u, v):
+    """The quaternion product u v (wxyz): `mjx` `math.quat_mul`, term for term."""
+    return jnp.array([
+        u[0] * v[0] - u[1] * v[1] - u[2] * v[2] - u[3] * v[3],
+        u[0] * v[1] + u[1] * v[0] + u[2] * v[3] - u[3] * v[2],
+        u[0] * v[2] - u[1] * v[3] + u[2] * v[0] + u[3] * v[1],
+        u[0] * v[3] + u[1] * v[2] - u[2] * v[1] + u[3] * v[0],
+    ])  # fmt: skip
 
 
-def _points(hand: Hand, d: mjx.Data) -> jnp.ndarray:
-    return jnp.concatenate([d.xpos[hand.link_body], d.site_xpos[hand.tip_site][:, None]], axis=1)
+class Frames(NamedTuple):
+    """Where forward kinematics put each finger (k fingers, n hinges)."""
+
+    anchor: jnp.ndarray  # (k, n, 3) each hinge's anchor in the world, m (MJX's xanchor)
+    axis: jnp.ndarray  # (k, n, 3) each hinge's unit axis in the world (MJX's xaxis)
+    pos: jnp.ndarray  # (k, n, 3) each hinged body's origin in the world, m (MJX's xpos)
+    tip: jnp.ndarray  # (k, 3) the fingertip site, m (MJX's site_xpos)
+
+
+def forward(hand: Hand, q: jnp.ndarray) -> Frames:
+    """Forward kinematics of every finger at joint angles q (nq,), in the hand's dtype.
+
+    Body by body from the base, as `mjx.kinematics` does for a hinge: the body's frame
+    from its parent's, the hinge's anchor and axis in that frame, then the hinge's
+    rotation about its anchor.
+    """
+    k, n = hand.qpos0.shape
+    angle = q.astype(hand.qpos0.dtype).reshape(k, n) - hand.qpos0
+
+    def finger(base_pos, base_quat, body_pos, body_quat, jnt_pos, jnt_axis, angle, tip_pos):
+        pos, quat, anchors, axes, origins = base_pos, base_quat, [], [], []
+        for j in range(n):
+            pos = pos + _rotate(body_pos[j], quat)
+            quat = _quat_mul(quat, body_quat[j])
+            anchor = _rotate(jnt_pos[j], quat) + pos
+            axes.append(_rotate(jnt_axis[j], quat))
+            half = angle[j] * 0.5
+            turn = jnp.concatenate([jnp.cos(half)[None], jnt_axis[j] * jnp.sin(half)])
+            quat = _quat_mul(quat, turn)
+            pos = anchor - _rotate(jnt_pos[j], quat)
+            anchors.append(anchor)
+            origins.append(pos)
+        tip = pos + _rotate(tip_pos, quat)
+        return jnp.stack(anchors), jnp.stack(axes), jnp.stack(origins), tip
+
+    chains = (hand.base_pos, hand.base_quat, hand.body_pos, hand.body_quat, hand.jnt_pos,
+              hand.jnt_axis, angle, hand.tip_pos)  # fmt: skip
+    return Frames(*jax.vmap(finger)(*chains))
+
+
+def hinge_jacobian(frames: Frames, finger: int, point: jnp.ndarray) -> jnp.ndarray:
+    """d point / d q (3, n) of a point moving with `finger`'s last body, over that
+    finger's n hinges: column j is axis_j × (point − anchor_j)."""
+    return jnp.cross(frames.axis[finger], point - frames.anchor[finger]).T
+
+
+def _points(frames: Frames) -> jnp.ndarray:
+    return jnp.concatenate([frames.pos[:, -3:], frames.tip[:, None]], axis=1)
 
 
 def link_points(hand: Hand, q: jnp.ndarray) -> jnp.ndarray:
     """Each finger's chain of joint centres and tip (k, 4, 3): MCP, PIP, DIP, tip."""
-    return _points(hand, _data(hand, q))
+    return _points(forward(hand, q))
 
 
 def spd_solve(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
@@ -120,9 +200,8 @@ def ik(hand: Hand, q0: jnp.ndarray, targets: jnp.ndarray, pitch=None, pitch_weig
         traced, and 0 is exactly IK without a pitch target (the zero row drops out of
         the damped least squares).
 
-    One `mjx.kinematics` per iteration, `IK_ITERATIONS` + 1 in all: the last measures
-    where the fingers ended and takes no step. A single kinematics call site keeps the
-    compiled program small wherever IK is used.
+    One `forward` per iteration, `IK_ITERATIONS` + 1 in all: the last measures where
+    the fingers ended and takes no step.
     """
     k, n = targets.shape[0], scene.DOFS_PER_FINGER
     dtype = q0.dtype
@@ -134,12 +213,12 @@ def ik(hand: Hand, q0: jnp.ndarray, targets: jnp.ndarray, pitch=None, pitch_weig
 
     def body(carry, last):
         q, _ = carry
-        d = _data(hand, q)
-        pts = _points(hand, d).astype(dtype)
+        frames = forward(hand, q)
+        pts = _points(frames).astype(dtype)
         dq = []
         for i in range(k):
             tip = pts[i, -1]
-            J = hinge_jacobian(hand, d, i, tip).astype(dtype)  # (3, n): this finger's dofs
+            J = hinge_jacobian(frames, i, tip).astype(dtype)  # (3, n): this finger's dofs
             e = targets[i] - tip
             if pitch is not None:
                 J = jnp.concatenate([J, row[None]])
@@ -150,6 +229,6 @@ def ik(hand: Hand, q0: jnp.ndarray, targets: jnp.ndarray, pitch=None, pitch_weig
         return (jnp.where(last, q, q_next), pts), None
 
     lasts = jnp.arange(IK_ITERATIONS + 1) == IK_ITERATIONS
-    zeros = jnp.zeros((k, hand.link_body.shape[1] + 1, 3), dtype)
+    zeros = jnp.zeros((k, 4, 3), dtype)  # MCP, PIP, DIP, tip
     (q, pts), _ = jax.lax.scan(body, (q0, zeros), lasts, unroll=IK_UNROLL)
     return Reach(q=q, points=pts, err=jnp.linalg.norm(pts[:, -1] - targets, axis=-1))

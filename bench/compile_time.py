@@ -5,14 +5,15 @@ sweep's objects in one stack, its first chunk's shapes, the lane pool the runner
 pick on this machine (`hgjax.host.runner.run_sweep`). Each measurement runs in a fresh
 process with no persistent compilation cache, so nothing is reused from a run before.
 With `--against REV` the same measurement runs on that revision too (`git archive` into
-a temporary directory), alternating the two, and the ratio of the medians is printed.
+a temporary directory; or REV is a directory holding that tree, e.g. on a machine without
+the repository's history), alternating the two, and the ratio of the medians is printed.
 The lowered program's size (StableHLO characters, ops, while loops, conditionals) is
 printed beside the times: compile time follows the program's size. Each time is given
 as wall-clock and as the process's CPU time: on a shared machine the second is the
 steadier of the two.
 
 Usage:
-  python bench/compile_time.py [--sweep sweeps/paper.toml] [--repeat 3] [--against REV]
+  python bench/compile_time.py [--sweep sweeps/paper.toml] [--repeat 3] [--against REV|DIR]
 """
 
 from __future__ import annotations
@@ -135,7 +136,8 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="hgjax-rev-") as tmp:
         trees = {"this tree": ROOT}
         if args.against:
-            trees[args.against] = export(args.against, Path(tmp))
+            given = Path(args.against)
+            trees[args.against] = given if given.is_dir() else export(args.against, Path(tmp))
         runs: dict[str, list[dict]] = {name: [] for name in trees}
         for _ in range(args.repeat):
             for name, tree in trees.items():

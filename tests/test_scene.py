@@ -151,9 +151,7 @@ def test_kinematics_and_jacobian_match_mujoco_c(hand, hand_c):
             "xpos": frames.pos,
             "fingertips": kinematics.link_points(hand, q)[:, -1],
             "link_points": kinematics.link_points(hand, q),
-            "jacp": jnp.stack(
-                [kinematics.hinge_jacobian(frames, i, frames.tip[i]) for i in range(2)]
-            ),
+            "jacp": jax.vmap(kinematics.hinge_jacobian)(frames.axis, frames.anchor, frames.tip),
         }
 
     got = chain_side(jnp.asarray(q, jnp.float32))
@@ -178,9 +176,10 @@ def test_kinematics_and_jacobian_match_mujoco_c(hand, hand_c):
     assert_tree_close(got, {k: np.stack(v) for k, v in want.items()}, "kinematics", atol=POS_TOL)
 
 
-def test_kinematics_equals_mjx_bit_for_bit(hand, hand_c):
+def test_kinematics_equals_mjx(hand, hand_c):
     """`forward` is `mjx.kinematics` of the hand written for its hinge chains: the same
-    floats, so trials through either are the same trials."""
+    formulas in the same dtype, so the same floats up to float32 rounding (XLA fuses
+    their multiply-adds differently)."""
     model, info = hand_c
     mx = mjx.put_model(model)
     q = jnp.asarray(_random_q(info, 32, seed=2), jnp.float32)
@@ -197,7 +196,7 @@ def test_kinematics_equals_mjx_bit_for_bit(hand, hand_c):
 
     got = jax.jit(jax.vmap(lambda q: kinematics.forward(hand, q)))(q)
     for name, a, b in zip(kinematics.Frames._fields, got, mjx_side(q), strict=True):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=name)
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=5e-8, err_msg=name)
 
 
 @pytest.mark.parametrize("n", [3, 4])

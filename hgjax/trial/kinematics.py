@@ -4,9 +4,9 @@ The hand is fixed and the object never enters its kinematics, so one hand serves
 scene. Each finger is a serial chain of hinged bodies below a fixed base; `forward` walks
 it with MJX's own formulas (`mjx.kinematics` for a hinge: the body's frame from its
 parent's, the anchor and axis, then the joint's rotation), in MJX's order and dtype, so it
-gives MJX's floats bit for bit. Written for this chain alone it is a few dozen operations
-where `mjx.kinematics` of the whole model is thousands (every body, geom and site of any
-joint type, and a full `mjx.Data`), which made it most of the compiled trial program.
+agrees with MJX to float32 rounding. Written for this chain alone it is a few dozen
+operations where `mjx.kinematics` of the whole model is thousands (every body, geom and
+site of any joint type, and a full `mjx.Data`): a quarter of the compiled trial program.
 Fingertip targets are reached by damped least squares on each finger's 4-DOF chain,
 clamped to the joint limits; a target left farther than `ik_tol` is out of reach. The
 Jacobian comes from the hinges' world axes and anchors: what `mjx.jac` gives without the
@@ -116,36 +116,40 @@ def forward(hand: Hand, q: jnp.ndarray) -> Frames:
 
     Body by body from the base, as `mjx.kinematics` does for a hinge: the body's frame
     from its parent's, the hinge's anchor and axis in that frame, then the hinge's
-    rotation about its anchor.
+    rotation about its anchor. The bodies are a `lax.scan`, not a Python loop: XLA:CPU
+    fused the unrolled chain into every consumer of its results (15 copies of it in one
+    IK step), which made IK's compile 4 times longer and its every step recompute it.
     """
     k, n = hand.qpos0.shape
     angle = q.astype(hand.qpos0.dtype).reshape(k, n) - hand.qpos0
 
     def finger(base_pos, base_quat, body_pos, body_quat, jnt_pos, jnt_axis, angle, tip_pos):
-        pos, quat, anchors, axes, origins = base_pos, base_quat, [], [], []
-        for j in range(n):
-            pos = pos + _rotate(body_pos[j], quat)
-            quat = _quat_mul(quat, body_quat[j])
-            anchor = _rotate(jnt_pos[j], quat) + pos
-            axes.append(_rotate(jnt_axis[j], quat))
-            half = angle[j] * 0.5
-            turn = jnp.concatenate([jnp.cos(half)[None], jnt_axis[j] * jnp.sin(half)])
-            quat = _quat_mul(quat, turn)
-            pos = anchor - _rotate(jnt_pos[j], quat)
-            anchors.append(anchor)
-            origins.append(pos)
-        tip = pos + _rotate(tip_pos, quat)
-        return jnp.stack(anchors), jnp.stack(axes), jnp.stack(origins), tip
+        def link(frame, body):
+            pos, quat = frame
+            body_pos, body_quat, jnt_pos, jnt_axis, angle = body
+            pos = pos + _rotate(body_pos, quat)
+            quat = _quat_mul(quat, body_quat)
+            anchor = _rotate(jnt_pos, quat) + pos
+            axis = _rotate(jnt_axis, quat)
+            half = angle * 0.5
+            quat = _quat_mul(quat, jnp.concatenate([jnp.cos(half)[None], jnt_axis * jnp.sin(half)]))
+            pos = anchor - _rotate(jnt_pos, quat)
+            return (pos, quat), (anchor, axis, pos, pos + _rotate(tip_pos, quat))
+
+        bodies = (body_pos, body_quat, jnt_pos, jnt_axis, angle)
+        _, (anchor, axis, origin, tip) = jax.lax.scan(link, (base_pos, base_quat), bodies)
+        return anchor, axis, origin, tip[-1]
 
     chains = (hand.base_pos, hand.base_quat, hand.body_pos, hand.body_quat, hand.jnt_pos,
               hand.jnt_axis, angle, hand.tip_pos)  # fmt: skip
     return Frames(*jax.vmap(finger)(*chains))
 
 
-def hinge_jacobian(frames: Frames, finger: int, point: jnp.ndarray) -> jnp.ndarray:
-    """d point / d q (3, n) of a point moving with `finger`'s last body, over that
-    finger's n hinges: column j is axis_j × (point − anchor_j)."""
-    return jnp.cross(frames.axis[finger], point - frames.anchor[finger]).T
+def hinge_jacobian(axis: jnp.ndarray, anchor: jnp.ndarray, point: jnp.ndarray) -> jnp.ndarray:
+    """d point / d q (3, n) of a point moving with a finger's last body, over that
+    finger's n hinges (world `axis` and `anchor` (n, 3), `Frames`): column j is
+    axis_j × (point − anchor_j)."""
+    return jnp.cross(axis, point - anchor).T
 
 
 def _points(frames: Frames) -> jnp.ndarray:
@@ -211,21 +215,24 @@ def ik(hand: Hand, q0: jnp.ndarray, targets: jnp.ndarray, pitch=None, pitch_weig
     # Limits in q's dtype: float64 limits would promote a float32 carry (x64 on).
     lower, upper = hand.lower.astype(dtype), hand.upper.astype(dtype)
 
+    def step(J, e):
+        """One finger's damped least-squares step (n,) for its Jacobian J and error e."""
+        A = J @ J.T + IK_DAMPING**2 * jnp.eye(J.shape[0], dtype=dtype)
+        return J.T @ spd_solve(A, e)
+
     def body(carry, last):
         q, _ = carry
         frames = forward(hand, q)
         pts = _points(frames).astype(dtype)
-        dq = []
-        for i in range(k):
-            tip = pts[i, -1]
-            J = hinge_jacobian(frames, i, tip).astype(dtype)  # (3, n): this finger's dofs
-            e = targets[i] - tip
-            if pitch is not None:
-                J = jnp.concatenate([J, row[None]])
-                e = jnp.append(e, w * (pitch[i] - jnp.sum(q[i * n + 1 : (i + 1) * n])))
-            A = J @ J.T + IK_DAMPING**2 * jnp.eye(J.shape[0], dtype=dtype)
-            dq.append(J.T @ spd_solve(A, e))
-        q_next = jnp.clip(q + jnp.concatenate(dq), lower, upper)
+        tips = pts[:, -1]
+        # (k, 3, n): each finger's Jacobian over its own dofs; the fingers side by side.
+        J = jax.vmap(hinge_jacobian)(frames.axis, frames.anchor, tips)
+        J, e = J.astype(dtype), targets - tips
+        if pitch is not None:
+            J = jnp.concatenate([J, jnp.broadcast_to(row, (k, 1, n))], axis=1)
+            held = jnp.sum(q.reshape(k, n)[:, 1:], axis=1)
+            e = jnp.concatenate([e, (w * (pitch - held))[:, None]], axis=1)
+        q_next = jnp.clip(q + jax.vmap(step)(J, e).reshape(-1), lower, upper)
         return (jnp.where(last, q, q_next), pts), None
 
     lasts = jnp.arange(IK_ITERATIONS + 1) == IK_ITERATIONS

@@ -25,19 +25,18 @@ REFILL_FRACTION = 0.25
 """A `pool` refills its lanes once at least this share of them is free (or none runs)."""
 
 
-def _empty_lanes(model, params, inputs, lanes: int) -> Trial:
-    """`lanes` Trial states holding no trial (ended DONE, so never stepped)."""
-    one = jax.tree.map(lambda a: a[0], inputs)
-    shape = jax.eval_shape(init, model, params, one)
+def _empty_lanes(shape: Trial) -> Trial:
+    """Trial states of the shapes `shape` (lanes, ...) holding no trial (ended DONE, so
+    never stepped)."""
 
     def zeros(a):
         if jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key):
             data = jax.eval_shape(jax.random.key_data, a)
-            return jax.random.wrap_key_data(jnp.zeros((lanes,) + data.shape, data.dtype))
-        return jnp.zeros((lanes,) + a.shape, a.dtype)
+            return jax.random.wrap_key_data(jnp.zeros(data.shape, data.dtype))
+        return jnp.zeros(a.shape, a.dtype)
 
     s = jax.tree.map(zeros, shape)
-    return s._replace(outcome=jnp.full(lanes, Outcome.DONE, jnp.int32))
+    return s._replace(outcome=jnp.full(s.outcome.shape, Outcome.DONE, jnp.int32))
 
 
 def pool(
@@ -57,10 +56,12 @@ def pool(
     n = inputs.step_size.shape[0]
     count = jnp.int32(n) if count is None else jnp.clip(count, 0, n).astype(jnp.int32)
     advance = jax.vmap(lambda i, s: step(model, params, i, s))
-    start = jax.vmap(lambda i: init(model, params, i))
+    # Jitted so that the shapes of its states and the refills' first touches come from one
+    # trace of `init` (the jit's cache), not two.
+    start = jax.jit(jax.vmap(lambda i: init(model, params, i)))
     finish = jax.vmap(result)
     take = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)  # noqa: E731
-    s0 = _empty_lanes(model, params, inputs, lanes)
+    s0 = _empty_lanes(jax.eval_shape(start, take(inputs, jnp.zeros(lanes, jnp.int32))))
     out = jax.tree.map(
         lambda a: jnp.zeros((n,) + a.shape[1:], a.dtype),
         jax.eval_shape(finish, take(inputs, jnp.zeros(lanes, jnp.int32)), s0),

@@ -114,10 +114,11 @@ def export(rev: str, into: Path) -> Path:
 
 
 def line(name: str, r: dict) -> str:
-    total, cpu = sum(r[p] for p in PARTS), sum(r["cpu"].values())
+    total, cpu = sum(r[p] for p in PARTS), r["cpu"]
     return (
         f"{name:<12} trace {r['trace_s']:5.2f} s  lower {r['lower_s']:5.2f} s  "
-        f"XLA compile {r['compile_s']:5.2f} s  total {total:5.2f} s (CPU time {cpu:5.2f} s)  "
+        f"XLA compile {r['compile_s']:5.2f} s  total {total:5.2f} s (CPU time: "
+        f"{cpu['trace_s']:.2f} / {cpu['lower_s']:.2f} / {cpu['compile_s']:.2f} s)  "
         f"({r['hlo_chars'] / 1e6:.2f} M chars, {r['hlo_ops']} ops, {r['while_loops']} while, "
         f"{r['conditionals']} cond)"
     )

@@ -136,6 +136,8 @@ def forward(hand: Hand, q: jnp.ndarray) -> Frames:
             pos = anchor - _rotate(jnt_pos, quat)
             return (pos, quat), (anchor, axis, pos, pos + _rotate(tip_pos, quat))
 
+        # The tip is placed from every body's frame and the last kept (three rotations more a
+        # call): the form whose sweeps were checked equal to MJX's, byte for byte.
         bodies = (body_pos, body_quat, jnt_pos, jnt_axis, angle)
         _, (anchor, axis, origin, tip) = jax.lax.scan(link, (base_pos, base_quat), bodies)
         return anchor, axis, origin, tip[-1]

@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+from hgjax import profile  # first: its clock starts at import, about the process's start
 from hgjax.errors import UserError
 
 
@@ -83,7 +84,10 @@ def _print_summary(scene, info: dict) -> None:
 
 
 def cmd_run(args) -> int:
-    from hgjax.host.sweep import load_sweep, plan
+    if args.profile:
+        profile.start()
+    with profile.part("import"):
+        from hgjax.host.sweep import load_sweep, plan
 
     sweep = load_sweep(args.sweep)
     if args.plan:
@@ -119,7 +123,8 @@ def cmd_run(args) -> int:
     t_start = time.perf_counter()
     # First: the workers' imports run beside ours, the compile and the trials.
     with (report_workers() if reports else None) or contextlib.nullcontext() as workers:
-        from hgjax.host.runner import run_sweep
+        with profile.part("import"):
+            from hgjax.host.runner import run_sweep
 
         out = run_sweep(
             sweep,
@@ -136,6 +141,8 @@ def cmd_run(args) -> int:
     if process[0] == 0:
         report = "" if args.no_report else f" and {out / 'report.md'}"
         print(f"wrote {out / 'trials.parquet'}{report}")
+    if profile.enabled():
+        print(profile.table(total=profile.since_import()), flush=True)
     return 0
 
 
@@ -147,12 +154,14 @@ def _pictures_and_report(out: Path, sweep, workers, t_start: float) -> None:
 
     t_pictures = time.perf_counter()
     try:
-        drawn = write_typical(out, workers, sweep)
+        with profile.part("pictures"):
+            drawn = write_typical(out, workers, sweep)
     except UserError as err:
         print(f"pictures: none drawn ({err})", file=sys.stderr)
         drawn = []
     t_report = time.perf_counter()
-    write_report(out, workers)
+    with profile.part("report"):
+        write_report(out, workers)
     t_end = time.perf_counter()
     info = json.loads((out / "run.json").read_text())
     compiled = "" if info.get("compile_s") is None else f"compile {info['compile_s']:.1f} s, "
@@ -223,6 +232,12 @@ def parser() -> argparse.ArgumentParser:
         "a chunk with too few trials for that steps whole)",
     )
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument(
+        "--profile",
+        action="store_true",
+        help="print where the run's time went: import, mesh build, trace, lower, XLA "
+        "compile, trials, pictures, report (also HGJAX_PROFILE=1)",
+    )
     r.add_argument(
         "--no-report",
         action="store_true",

@@ -13,6 +13,7 @@ import os
 import time
 
 _parts: dict[str, float] | None = {} if os.environ.get("HGJAX_PROFILE") == "1" else None
+_marks: dict[str, float] = {}
 _t0 = time.perf_counter()
 
 
@@ -47,6 +48,13 @@ def add(name: str, seconds: float) -> None:
         _parts[name] = _parts.get(name, 0.0) + seconds
 
 
+def mark(name: str) -> None:
+    """Note the moment `name` happened, as seconds since this module was imported
+    (the first one of that name is kept)."""
+    if _parts is not None:
+        _marks.setdefault(name, since_import())
+
+
 def parts() -> dict[str, float]:
     """The parts so far, in the order they first began: name -> seconds."""
     return dict(_parts or {})
@@ -57,10 +65,16 @@ def since_import() -> float:
     return time.perf_counter() - _t0
 
 
+def marks() -> dict[str, float]:
+    """The moments noted so far (`mark`): name -> seconds since import."""
+    return dict(_marks) if _parts is not None else {}
+
+
 def table(total: float | None = None) -> str:
-    """The parts as an aligned table, sub-parts indented under their parents, with the
-    total wall time last when given."""
+    """The parts as an aligned table, sub-parts indented under their parents, then the
+    moments noted (`name at`) and the total wall time, when given."""
     rows = [("  " * name.count("/") + name.rsplit("/", 1)[-1], s) for name, s in parts().items()]
+    rows += [(f"{name} at", s) for name, s in marks().items()]
     if total is not None:
         rows.append(("total", total))
     width = max((len(r[0]) for r in rows), default=0)

@@ -19,6 +19,7 @@ import jax
 import numpy as np
 import pandas as pd
 
+from hgjax import profile
 from hgjax.host import checks, columns, controllers, program, rundir
 from hgjax.host.sweep import Sweep
 from hgjax.host.workers import Workers
@@ -56,17 +57,21 @@ def run_sweep(
     """
     t_start = time.perf_counter()
     program.enable_compilation_cache()
-    trials = checks.trials_of(sweep)
-    scenes = checks.scenes_of(sweep, trials)
+    with profile.part("sweep"):
+        trials = checks.trials_of(sweep)
+    with profile.part("mesh build"):
+        scenes = checks.scenes_of(sweep, trials)
     out = rundir.claim(out, sweep)  # the first write: the checks have passed
     done = rundir.finished_ids(out)
-    devices = jax.local_devices()
+    with profile.part("backend"):
+        devices = jax.local_devices()
     print(f"devices: {len(devices)} ({devices[0].platform})", flush=True)
     keys = columns.object_keys(trials)
     names = columns.controller_names(trials)
-    model = program.make_model(
-        devices, [scenes[key] for key in keys], controllers=laws_of(sweep, names)
-    )
+    with profile.part("model"):
+        model = program.make_model(
+            devices, [scenes[key] for key in keys], controllers=laws_of(sweep, names)
+        )
     size = program.chunk_size(devices, chunk_size or sweep.chunk_size, len(trials))
     index, count = process
     # Every process (and every rerun) cuts the same chunks and skips those all done.
@@ -81,7 +86,9 @@ def run_sweep(
                 wide = lanes or program.default_lanes(devices, size)
                 compiled = program.Program(devices, model, params, inputs, wide)
                 bar.set_postfix_str(f"compiled in {compiled.compile_s:.1f} s")
-            res = compiled(model, params, inputs, len(rows))
+                profile.mark("first trial")
+            with profile.part("trials"):
+                res = compiled(model, params, inputs, len(rows))
             rundir.write_chunk(out, rows.assign(**columns.result_columns(res, len(rows))))
             bar.update(len(rows))
     table = rundir.wait_for_all(out, trials, count)  # every process: all chunks are in
@@ -147,7 +154,8 @@ def _report(out: Path, workers, t_start: float, compile_s: float | None, n: int)
     from hgjax.analysis.report import write_report
 
     t_report = time.perf_counter()
-    write_report(out, workers)
+    with profile.part("report"):
+        write_report(out, workers)
     t_end = time.perf_counter()
     compiled = "" if compile_s is None else f"compile {compile_s:.1f} s, "
     print(

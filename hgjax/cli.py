@@ -1,4 +1,4 @@
-"""The `hgjax` command: scene, run, report, show, bench.
+"""The `hgjax` command: scene, run, report, show, cache, bench.
 
 Bad input of any kind ends in one line on stderr (`hgjax: ...`) and exit code 2.
 """
@@ -86,10 +86,11 @@ def _print_summary(scene, info: dict) -> None:
 def cmd_run(args) -> int:
     if args.profile:
         profile.start()
+    profile.add("import", profile.since_import())  # so far: what the parser imported
     with profile.part("import"):
         from hgjax.host.sweep import load_sweep, plan
-
-    sweep = load_sweep(args.sweep)
+    with profile.part("sweep"):
+        sweep = load_sweep(args.sweep)
     if args.plan:
         p = plan(sweep)
         if args.json:
@@ -195,6 +196,20 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_cache(args) -> int:
+    from hgjax.files import cache_dir, cached_files, clear_cache
+
+    if args.action == "clear":
+        n, size = clear_cache()
+        print(f"removed {n} files ({size / 1e6:.1f} MB) from {cache_dir()}")
+        return 0
+    print(f"cache  {cache_dir()}  (HGJAX_CACHE; clear: hgjax cache clear)")
+    for kind, files in cached_files().items():
+        size = sum(p.stat().st_size for p in files)
+        print(f"  {kind:<16} {len(files):>5} files  {size / 1e6:8.1f} MB")
+    return 0
+
+
 def cmd_bench(args) -> int:
     from hgjax.bench import main as bench_main
 
@@ -275,6 +290,12 @@ def parser() -> argparse.ArgumentParser:
     sh.add_argument("--animate", metavar="FILE.gif", help="also the search as an animation")
     sh.add_argument("--no-render", action="store_true", help="no MuJoCo view of the hand (faster)")
     sh.set_defaults(func=cmd_show)
+
+    c = sub.add_parser("cache", help="where built meshes and compiled programs are kept")
+    c.add_argument(
+        "action", nargs="?", choices=["clear"], help="clear: remove them (rebuilt when needed)"
+    )
+    c.set_defaults(func=cmd_cache)
 
     b = sub.add_parser("bench", help="hgjax against the serial and all-cores CPU references")
     b.add_argument("--quick", action="store_true", help="a CPU-sized subset (a couple of minutes)")

@@ -25,3 +25,33 @@ def cache_dir() -> Path:
     """Where built meshes and compiled programs are kept: `$HGJAX_CACHE`, else
     `~/.cache/hgjax`."""
     return Path(os.environ.get("HGJAX_CACHE") or Path.home() / ".cache" / "hgjax")
+
+
+CACHED = {
+    "meshes": "mesh-*.npz",
+    "programs": "programs/*.jax",
+    "XLA executables": "xla/*",
+}
+"""What hgjax keeps under `cache_dir()`, by kind, as glob patterns: built meshes
+(`scenes/objects.py`), traced programs (`hgjax/host/program_cache.py`) and JAX's
+compilation cache (`hgjax/host/program.py`). `clear_cache` removes these and nothing
+else, whatever else the folder holds."""
+
+
+def cached_files() -> dict[str, list[Path]]:
+    """The files of each kind in `CACHED` now."""
+    root = cache_dir()
+    return {
+        kind: sorted(p for p in root.glob(pattern) if p.is_file())
+        for kind, pattern in CACHED.items()
+    }
+
+
+def clear_cache() -> tuple[int, int]:
+    """Remove every file of `CACHED`. Returns (files, bytes) removed."""
+    files = [p for found in cached_files().values() for p in found]
+    size = 0
+    for path in files:
+        size += path.stat().st_size
+        path.unlink(missing_ok=True)
+    return len(files), size

@@ -103,6 +103,16 @@ def test_chunk_size_changes_no_trial(runs):
     assert ta["outcome"].notna().all() and ta[["time_s", "force_residual"]].notna().all().all()
 
 
+def test_a_rerun_loads_its_program_and_gives_the_same_bytes(runs, tmp_path):
+    """The first run of chunks of 3 kept its program (`program_cache`); the same sweep
+    into a new directory loads it, untraced, and writes the very same table."""
+    sweep, a, _ = runs
+    assert json.loads((a / "run.json").read_text())["program_cached"] is False
+    again = run_sweep(sweep, tmp_path / "again", chunk_size=3, progress=False, report=False)
+    assert json.loads((again / "run.json").read_text())["program_cached"] is True
+    assert (again / "trials.parquet").read_bytes() == (a / "trials.parquet").read_bytes()
+
+
 def test_rerun_of_a_finished_run_changes_nothing(runs):
     sweep, a, _ = runs
     before = pd.read_parquet(a / "trials.parquet")

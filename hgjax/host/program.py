@@ -15,7 +15,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from hgjax import profile
 from hgjax.files import cache_dir
+from hgjax.host import program_cache
 from hgjax.trial import pool, rollout
 from hgjax.trial.kinematics import make_hand
 from hgjax.trial.model import Model
@@ -152,10 +154,17 @@ def batch_function(devices: list, lanes: int | None = None):
     return jax.jit(sharded), place
 
 
+jax.export.register_namedtuple_serialization(rollout.Result, serialized_name="hgjax.Result")
+
+
 class Program:
     """One compiled batched trial for a model and a batch size (compile timed apart).
 
     lanes: as in `batch_function`; a pool at least as wide as the chunk is one batch.
+    The program is kept on disk (`program_cache`) and loaded, untraced, by a later
+    process that has the same key (`cached`: this one did); XLA's compile of it is
+    served by the compilation cache (`enable_compilation_cache`). A program the cache
+    cannot key (a user's controller) is traced, lowered and compiled every time.
     """
 
     def __init__(self, devices, model, params, inputs, lanes: int | None = None):
@@ -166,10 +175,27 @@ class Program:
         self.lanes = lanes
         fn, self.place = batch_function(devices, lanes)
         args = self.place(model, params, inputs, jnp.int32(self.size))
-        self.compiled = fn.lower(*args).compile()
+        leaves, tree = jax.tree.flatten(args)
+        # Over the flat leaves: what jax.export keeps must not hold the model's functions.
+        flat = jax.jit(lambda *leaves: fn(*tree.unflatten(leaves)))
+        with profile.part("trace"):  # or find the kept program
+            key = program_cache.key(devices, lanes, args)
+            exported = None if key is None else program_cache.load(key)
+            self.cached = exported is not None
+            traced = None if self.cached else flat.trace(*leaves)
+        with profile.part("lower"):
+            if key is None:
+                lowered = traced.lower()
+            else:
+                if exported is None:  # export reuses the trace above
+                    exported = program_cache.save(key, jax.export.export(flat)(*leaves))
+                lowered = jax.jit(exported.call).trace(*leaves).lower()
+        with profile.part("compile"):
+            self.compiled = lowered.compile()
         self.compile_s = time.perf_counter() - t0
 
     def __call__(self, model, params, inputs, count: int | None = None) -> rollout.Result:
         """Results of the chunk `inputs`, whose first `count` trials are real (default all)."""
         count = jnp.int32(self.size if count is None else count)
-        return jax.block_until_ready(self.compiled(*self.place(model, params, inputs, count)))
+        leaves = jax.tree.leaves(self.place(model, params, inputs, count))
+        return jax.block_until_ready(self.compiled(*leaves))

@@ -136,6 +136,7 @@ def _info(t_start, n_trials, n_run, size, compiled, model, devices) -> dict:
         "trials_run_now": n_run,
         "wall_s": round(time.perf_counter() - t_start, 3),
         "compile_s": None if compiled is None else round(compiled.compile_s, 3),
+        "program_cached": None if compiled is None else compiled.cached,
         "batch": size,
         "lanes": None if compiled is None else compiled.lanes,
         "triangles_padded": int(model.objects.v0.shape[1]),

@@ -1,0 +1,192 @@
+"""Compiled programs kept on disk, so that a rerun starts its trials without tracing.
+
+JAX's persistent compilation cache (`cache_dir()/xla`) skips XLA's compile of a program
+it has seen, but a process still traces and lowers the program before it can look it up
+(on the 2-core CPU about 3 s of the study's program). This cache keeps the lowered
+program itself (`jax.export`, serialised) under `cache_dir()/programs`, one file per
+`key`; a process that finds its key loads the program instead and lowers only the small
+call around it, which the compilation cache then serves.
+
+A wrong hit would run another program on the same arguments and give silently wrong
+results, so the key holds everything that changes the program (`key_parts`), and a
+program whose static fields hold something the key cannot name for certain — a
+function defined outside hgjax's traced sources, such as a user's controller — is not
+kept at all (`key` is None): it is traced every time, and only XLA's compile is cached.
+"""
+
+from __future__ import annotations
+
+import enum
+import functools
+import hashlib
+import importlib.metadata
+import json
+import sys
+import types
+import warnings
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from hgjax.files import atomic_write, cache_dir
+
+PROGRAMS = "programs"
+"""The cache's folder under `cache_dir()`."""
+PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy")
+"""The installed packages whose versions are part of the key: they trace and lower the
+program (numpy computes constants the trace folds in)."""
+CONFIG = (
+    "jax_enable_x64",
+    "jax_default_matmul_precision",
+    "jax_default_prng_impl",
+    "jax_threefry_partitionable",
+    "jax_numpy_dtype_promotion",
+    "jax_use_shardy_partitioner",
+)
+"""JAX settings that change what a traced program computes or how it is lowered."""
+ROOT = Path(__file__).resolve().parents[2]
+"""Where the packages `hgjax` and `scenes` lie (the repository, or site-packages)."""
+TRACED = ("hgjax/trial", "hgjax/names.py", "hgjax/host/program.py", "scenes")
+"""hgjax's traced sources, folders and files under the package root: the trial, the
+vocabulary and the scene constants it reads (`scenes/hand.xml`'s links and joint limits
+trace into constants), and the batch function around it. Everything they import from
+hgjax is here too (tests/test_program_cache.py checks it)."""
+
+
+@functools.cache
+def traced_files() -> tuple[Path, ...]:
+    """The files of `TRACED`, sorted (Python caches left out)."""
+    files = []
+    for name in TRACED:
+        where = ROOT / name
+        found = where.rglob("*") if where.is_dir() else [where]
+        files += [f for f in found if f.is_file() and "__pycache__" not in f.parts]
+    return tuple(sorted(files))
+
+
+@functools.cache
+def sources_digest() -> str:
+    """sha256 of `traced_files`, names and contents."""
+    digest = hashlib.sha256()
+    for path in traced_files():
+        digest.update(f"{path.relative_to(ROOT)}\n".encode())
+        digest.update(hashlib.sha256(path.read_bytes()).digest())
+    return digest.hexdigest()
+
+
+class Unkeyable(Exception):
+    """A static field the key cannot name for certain (e.g. a user's function)."""
+
+
+def _static(x, sources: frozenset[str]):
+    """A JSON-ready, process-independent description of a treedef's static data."""
+    if x is None or isinstance(x, (bool, int, float, str)) and not isinstance(x, enum.Enum):
+        return [type(x).__name__, repr(x)]
+    if isinstance(x, enum.Enum):
+        return [f"{type(x).__module__}.{type(x).__qualname__}", repr(x)]
+    if isinstance(x, bytes):
+        return ["bytes", x.hex()]
+    if isinstance(x, np.generic):
+        return [str(x.dtype), repr(x.item())]
+    if isinstance(x, np.ndarray):
+        data = hashlib.sha256(np.ascontiguousarray(x).tobytes()).hexdigest()
+        return ["ndarray", str(x.dtype), list(x.shape), data]
+    if isinstance(getattr(x, "array", None), np.ndarray):  # MJX's hashable static arrays
+        return _static(x.array, sources)
+    if isinstance(x, (tuple, list)):
+        return [type(x).__qualname__, [_static(v, sources) for v in x]]
+    if isinstance(x, dict):
+        return ["dict", [[_static(k, sources), _static(v, sources)] for k, v in x.items()]]
+    if isinstance(x, types.FunctionType):
+        module = sys.modules.get(x.__module__)
+        file = getattr(module, "__file__", None)
+        if file is None or str(Path(file).resolve()) not in sources or "<" in x.__qualname__:
+            raise Unkeyable(f"{x.__module__}.{x.__qualname__}")
+        return ["function", f"{x.__module__}:{x.__qualname__}"]
+    raise Unkeyable(type(x).__qualname__)
+
+
+def structure(tree, sources: frozenset[str]):
+    """The treedef `tree` as nested lists of node types and static data (`_static`)."""
+    if jax.tree_util.treedef_is_leaf(tree):
+        return "*"
+    kind, aux = tree.node_data()
+    children = [structure(c, sources) for c in tree.children()]
+    return [f"{kind.__module__}.{kind.__qualname__}", _static(aux, sources), children]
+
+
+def key_parts(devices, lanes: int | None, args) -> dict:
+    """Everything that changes the compiled program of `args` on `devices`.
+
+    Raises:
+      Unkeyable: the arguments' static fields hold something not in the traced sources.
+    """
+    sources = frozenset(str(p) for p in traced_files())
+    leaves, tree = jax.tree.flatten(args)
+    return {
+        "sources": sources_digest(),
+        "versions": {name: _version(name) for name in PACKAGES} | {"python": sys.version},
+        "config": {name: str(getattr(jax.config, name)) for name in CONFIG},
+        "backend": {
+            "platform": devices[0].platform,
+            "platform_version": devices[0].client.platform_version,
+            "devices": [d.device_kind for d in devices],
+            "processes": jax.process_count(),
+        },
+        "lanes": lanes,
+        "structure": structure(tree, sources),
+        "arguments": [_aval(leaf) for leaf in leaves],
+    }
+
+
+def key(devices, lanes: int | None, args) -> str | None:
+    """The cache key of the program of `args` (`key_parts`, hashed), or None when it is
+    not to be kept (a static field outside the traced sources, e.g. a user's controller)."""
+    try:
+        parts = key_parts(devices, lanes, args)
+    except Unkeyable:
+        return None
+    return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
+
+
+def _version(name: str) -> str:
+    try:
+        return importlib.metadata.version(name)
+    except importlib.metadata.PackageNotFoundError:
+        return "none"
+
+
+def _aval(leaf) -> list:
+    aval = jax.typeof(leaf)
+    return [str(aval.dtype), list(aval.shape), bool(aval.weak_type)]
+
+
+def path(key: str) -> Path:
+    return cache_dir() / PROGRAMS / f"{key}.jax"
+
+
+def load(key: str) -> jax.export.Exported | None:
+    """The program kept under `key`, or None when there is none or it does not read
+    (then it is made again and overwritten)."""
+    try:
+        blob = path(key).read_bytes()
+    except OSError:
+        return None
+    try:
+        return jax.export.deserialize(bytearray(blob))
+    except Exception:  # a truncated or foreign file fails in any of flatbuffers' ways
+        return None
+
+
+def save(key: str, exported: jax.export.Exported) -> jax.export.Exported:
+    """Keep `exported` under `key` (a cache that cannot be written only costs time).
+    Returns it as a later process will load it, so that this one lowers and compiles
+    the very program that process will, and fills the compilation cache for it."""
+    blob = exported.serialize()
+    try:
+        path(key).parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(path(key), lambda tmp: tmp.write_bytes(blob))
+    except OSError as exc:
+        warnings.warn(f"hgjax: cannot write program cache {path(key)}: {exc}", stacklevel=2)
+    return jax.export.deserialize(blob)

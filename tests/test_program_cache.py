@@ -1,0 +1,236 @@
+"""The program cache's key: every part that changes the program changes the key, a
+function outside the traced sources is never keyed, and the key is the same in
+another process. (A run that loads its program: tests/test_runner.py.)"""
+
+import ast
+import json
+import subprocess
+import sys
+import types
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from hgjax.host import program, program_cache
+from hgjax.host.columns import trial_inputs
+from hgjax.host.sweep import expand, parse_sweep
+from hgjax.trial import laws
+from hgjax.trial.params import ControllerParams
+from scenes.scene import build_scene
+
+SWEEP = """
+name = "key"
+seed = 1
+[defaults]
+trials = 2
+controllers = ["convex", "switching"]
+step_sizes_mm = [4]
+[[experiment]]
+id = "sphere"
+objects = ["sphere"]
+orientations_deg = []
+"""
+
+NOT_TRACED = {
+    "hgjax/__init__.py": "lazy re-exports of the public names",
+    "hgjax/errors.py": "UserError, raised on the host",
+    "hgjax/files.py": "atomic writes and the cache folder",
+    "hgjax/profile.py": "wall-clock parts of a run",
+    "hgjax/host/__init__.py": "the host layer's package",
+    "hgjax/host/program_cache.py": "this cache, whose key is the program's",
+}
+"""Modules the traced sources import that run on the host only: their text does not
+change a program."""
+
+
+def _imports(path):
+    """The hgjax and scenes modules a file imports, as files under the root."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+        else:
+            continue
+        for name in names:
+            parts = name.split(".")
+            if parts[0] in ("hgjax", "scenes"):
+                for i in range(1, len(parts) + 1):
+                    base = program_cache.ROOT.joinpath(*parts[:i])
+                    found |= {p for p in (base.with_suffix(".py"), base / "__init__.py")}
+    return {p for p in found if p.is_file()}
+
+
+def test_the_traced_sources_hold_everything_the_trial_imports():
+    traced = set(program_cache.traced_files())
+    todo = [p for p in traced if p.suffix == ".py"]
+    seen = set()
+    while todo:
+        path = todo.pop()
+        if path not in seen:
+            seen.add(path)
+            todo += _imports(path)
+    names = {str(p.relative_to(program_cache.ROOT)) for p in seen - traced}
+    assert names <= set(NOT_TRACED), names - set(NOT_TRACED)
+    rel = {str(p.relative_to(program_cache.ROOT)) for p in traced}
+    assert {"hgjax/trial/rollout.py", "hgjax/names.py", "scenes/hand.xml"} <= rel
+    assert "hgjax/analysis/report.py" not in rel
+
+
+def test_the_sources_digest_follows_every_byte(tmp_path, monkeypatch):
+    a, b = tmp_path / "a.py", tmp_path / "b.xml"
+    a.write_text("x = 1\n")
+    b.write_text("<mujoco/>\n")
+    monkeypatch.setattr(program_cache, "ROOT", tmp_path)
+    monkeypatch.setattr(program_cache, "traced_files", lambda: (a, b))
+    digest = program_cache.sources_digest.__wrapped__
+    first = digest()
+    b.write_text("<mujoco />\n")
+    assert digest() != first
+    b.write_text("<mujoco/>\n")
+    assert digest() == first
+
+
+@pytest.fixture(scope="module")
+def base():
+    """The arguments of a 4-trial program, float32, and its key."""
+    with jax.enable_x64(False):
+        devices = jax.local_devices()
+        model = program.make_model(devices, [build_scene("sphere")])
+        yield devices, model, program_cache.key(devices, None, _args(model))
+
+
+def _args(model, size=4, dtype=np.float32):
+    rows = expand(parse_sweep(SWEEP, "key.toml"))
+    inputs = trial_inputs(rows, size, dtype=dtype)
+    return model, ControllerParams(), inputs, jnp.int32(size)
+
+
+def _user_update(sensed, state, params):
+    return jnp.zeros_like(sensed.x), state
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        "batch",
+        "dtype",
+        "lanes",
+        "clusters",
+        "controller order",
+        "sources",
+        "versions",
+        "config",
+        "device kind",
+        "device count",
+    ],
+)
+def test_each_part_of_the_key_misses(base, change, monkeypatch):
+    devices, model, key = base
+    with jax.enable_x64(False):
+        args, lanes = _args(model), None
+        if change == "batch":
+            args = _args(model, size=5)
+        elif change == "dtype":
+            with jax.enable_x64(True):
+                args = _args(model, dtype=np.float64)
+                assert program_cache.key(devices, None, args) != key
+            return
+        elif change == "lanes":
+            lanes = 2
+        elif change == "clusters":
+            args = _args(program.make_model(devices, [build_scene("sphere")], clusters=False))
+        elif change == "controller order":
+            args = _args(model.with_controllers([laws.switching, laws.convex]))
+        elif change == "sources":
+            monkeypatch.setattr(program_cache, "sources_digest", lambda: "edited")
+        elif change == "versions":
+            monkeypatch.setattr(program_cache, "_version", lambda name: "0.0.0")
+        elif change == "config":
+            with jax.default_matmul_precision("highest"):
+                assert program_cache.key(devices, None, args) != key
+            return
+        elif change == "device kind":
+            client = types.SimpleNamespace(platform_version=devices[0].client.platform_version)
+            devices = [types.SimpleNamespace(platform="cpu", device_kind="other", client=client)]
+        elif change == "device count":
+            devices = devices * 2
+        assert program_cache.key(devices, lanes, args) != key
+
+
+def test_the_same_program_has_the_same_key(base):
+    devices, model, key = base
+    with jax.enable_x64(False):
+        again = program.make_model(devices, [build_scene("sphere")])
+        assert program_cache.key(devices, None, _args(again)) == key
+
+
+def test_a_users_controller_is_not_kept(base):
+    devices, model, _ = base
+    mine = laws.Controller(laws.convex.init, _user_update, None)
+    with jax.enable_x64(False):
+        assert program_cache.key(devices, None, _args(model.with_controllers([mine]))) is None
+        lam = laws.convex._replace(update=lambda s, state, p: (jnp.zeros_like(s.x), state))
+        assert program_cache.key(devices, None, _args(model.with_controllers([lam]))) is None
+
+
+def test_another_process_computes_the_same_key(base):
+    """Nothing of one process (an address, an id) leaks into the key."""
+    _, _, key = base
+    code = (
+        "import jax, tests.test_program_cache as t; "
+        "from hgjax.host import program, program_cache; from scenes.scene import build_scene; "
+        "d = jax.local_devices(); m = program.make_model(d, [build_scene('sphere')]); "
+        "print(program_cache.key(d, None, t._args(m)))"
+    )
+    root = str(program_cache.ROOT)
+    r = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=root, timeout=300
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split()[-1] == key
+
+
+def test_a_file_that_does_not_read_is_a_miss(tmp_path, monkeypatch):
+    monkeypatch.setenv("HGJAX_CACHE", str(tmp_path))
+    program_cache.path("k").parent.mkdir(parents=True)
+    program_cache.path("k").write_bytes(b"\x10\x00\x00\x00not a program")
+    assert program_cache.load("k") is None
+    assert program_cache.load("absent") is None
+
+
+def test_the_key_parts_are_plain_data(base):
+    devices, model, _ = base
+    with jax.enable_x64(False):
+        parts = program_cache.key_parts(devices, None, _args(model))
+    assert json.loads(json.dumps(parts)) == parts
+    assert set(parts) == {
+        "sources",
+        "versions",
+        "config",
+        "backend",
+        "lanes",
+        "structure",
+        "arguments",
+    }
+
+
+def test_hgjax_cache_says_where_and_clears_only_its_own(tmp_path, monkeypatch, capsys):
+    from hgjax.cli import main
+
+    monkeypatch.setenv("HGJAX_CACHE", str(tmp_path))
+    (tmp_path / "programs").mkdir()
+    (tmp_path / "xla").mkdir()
+    for name, size in [("mesh-a.npz", 10), ("programs/p.jax", 20), ("xla/x-cache", 30)]:
+        (tmp_path / name).write_bytes(b"0" * size)
+    (tmp_path / "notes.txt").write_text("the user's own")
+    assert main(["cache"]) == 0
+    said = capsys.readouterr().out
+    assert str(tmp_path) in said
+    assert [line.split()[-4] for line in said.splitlines()[1:]] == ["1", "1", "1"]
+    assert main(["cache", "clear"]) == 0
+    assert "removed 3 files" in capsys.readouterr().out
+    assert sorted(p.name for p in tmp_path.rglob("*") if p.is_file()) == ["notes.txt"]

@@ -140,7 +140,7 @@ def run_hgjax(rows, device, batch: int | None = None, lanes=None, mesh=None, clu
         size = batch or len(rows)
         chunks = [rows.iloc[i : i + size] for i in range(0, len(rows), size)]
         inputs = [trial_inputs(c, size) for c in chunks]
-        compiled = program.Program([device], model, params, inputs[0], lanes)
+        compiled = program.Program([device], model, params, inputs[0], lanes, disk=False)
         compiled(model, params, inputs[0])  # warm: the first call moves the constants
         t0 = time.perf_counter()
         cols = [

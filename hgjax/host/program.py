@@ -161,13 +161,14 @@ class Program:
     """One compiled batched trial for a model and a batch size (compile timed apart).
 
     lanes: as in `batch_function`; a pool at least as wide as the chunk is one batch.
-    The program is kept on disk (`program_cache`) and loaded, untraced, by a later
-    process that has the same key (`cached`: this one did); XLA's compile of it is
-    served by the compilation cache (`enable_compilation_cache`). A program the cache
-    cannot key (a user's controller) is traced, lowered and compiled every time.
+    disk: keep the program on disk (`program_cache`), where a later process with the
+      same key loads it untraced (`cached`: this one did), and XLA's compile of it is
+      served by the compilation cache (`enable_compilation_cache`). A program the cache
+      cannot key (a user's controller) is traced, lowered and compiled every time, as
+      every program is without `disk` (`hgjax bench`, which measures the compile).
     """
 
-    def __init__(self, devices, model, params, inputs, lanes: int | None = None):
+    def __init__(self, devices, model, params, inputs, lanes: int | None = None, disk: bool = True):
         t0 = time.perf_counter()
         self.size = inputs.step_size.shape[0]
         if lanes is not None and lanes >= self.size:
@@ -179,7 +180,7 @@ class Program:
         # Over the flat leaves: what jax.export keeps must not hold the model's functions.
         flat = jax.jit(lambda *leaves: fn(*tree.unflatten(leaves)))
         with profile.part("trace"):  # or find the kept program
-            key = program_cache.key(devices, lanes, args)
+            key = program_cache.key(devices, lanes, args) if disk else None
             exported = None if key is None else program_cache.load(key)
             self.cached = exported is not None
             traced = None if self.cached else flat.trace(*leaves)

@@ -270,8 +270,9 @@ def _experiment_frame(sweep_seed: int, exp: Experiment) -> pd.DataFrame:
         exp.orientations_deg or (None,), range(exp.trials),
     )  # fmt: skip
     rows, draws = [], {}
+    labels = {spec: object_label(spec) for spec in exp.objects}  # one parse per object, not per row
     for spec, scale, controller, step, orientation, trial in trials:
-        label = object_label(spec)
+        label = labels[spec]
         identity = (sweep_seed, exp.id, label, scale, step, orientation, trial)
         if identity not in draws:  # the other controller's twin: same pose
             draws[identity] = _draw_pose(exp, _digest(["pose", *identity]))

@@ -50,8 +50,9 @@ ROOT = Path(__file__).resolve().parents[2]
 TRACED = ("hgjax/trial", "hgjax/names.py", "hgjax/host/program.py", "scenes")
 """hgjax's traced sources, folders and files under the package root: the trial, the
 vocabulary and the scene constants it reads (`scenes/hand.xml`'s links and joint limits
-trace into constants), and the batch function around it. Everything they import from
-hgjax is here too (tests/test_program_cache.py checks it)."""
+trace into constants), and the batch function around it. Every module of hgjax they
+import is here too, but for a few that run on the host only (tests/test_program_cache.py
+checks it)."""
 
 
 @functools.cache
@@ -95,7 +96,8 @@ def _static(x, sources: frozenset[str]):
     if isinstance(getattr(x, "array", None), np.ndarray):  # MJX's hashable static arrays
         return _static(x.array, sources)
     if isinstance(x, (tuple, list)):
-        return [type(x).__qualname__, [_static(v, sources) for v in x]]
+        kind = f"{type(x).__module__}.{type(x).__qualname__}"  # a NamedTuple's own name
+        return [kind, [_static(v, sources) for v in x]]
     if isinstance(x, dict):
         return ["dict", [[_static(k, sources), _static(v, sources)] for k, v in x.items()]]
     if isinstance(x, types.FunctionType):

@@ -178,20 +178,25 @@ def test_a_users_controller_is_not_kept(base):
 
 
 def test_another_process_computes_the_same_key(base):
-    """Nothing of one process (an address, an id) leaks into the key."""
-    _, _, key = base
+    """Nothing of one process (an address, an id) leaks into the key: its parts, one by
+    one, as another process computes them."""
+    devices, model, _ = base
     code = (
-        "import jax, tests.test_program_cache as t; "
+        "import json, jax, tests.test_program_cache as t; "
         "from hgjax.host import program, program_cache; from scenes.scene import build_scene; "
         "d = jax.local_devices(); m = program.make_model(d, [build_scene('sphere')]); "
-        "print(program_cache.key(d, None, t._args(m)))"
+        "print(json.dumps(program_cache.key_parts(d, None, t._args(m))))"
     )
     root = str(program_cache.ROOT)
     r = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, cwd=root, timeout=300
     )
     assert r.returncode == 0, r.stderr
-    assert r.stdout.split()[-1] == key
+    theirs = json.loads(r.stdout.splitlines()[-1])
+    with jax.enable_x64(False):
+        mine = program_cache.key_parts(devices, None, _args(model))
+    for name in mine:
+        assert json.dumps(mine[name]) == json.dumps(theirs[name]), name
 
 
 def test_a_file_that_does_not_read_is_a_miss(tmp_path, monkeypatch):

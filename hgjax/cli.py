@@ -1,4 +1,4 @@
-"""The `hgjax` command: scene, run, report, show, bench.
+"""The `hgjax` command: scene, run, report, show, cache, bench.
 
 Bad input of any kind ends in one line on stderr (`hgjax: ...`) and exit code 2.
 """
@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+from hgjax import profile  # first: its clock starts at import, about the process's start
 from hgjax.errors import UserError
 
 
@@ -83,9 +84,13 @@ def _print_summary(scene, info: dict) -> None:
 
 
 def cmd_run(args) -> int:
-    from hgjax.host.sweep import load_sweep, plan
-
-    sweep = load_sweep(args.sweep)
+    if args.profile:
+        profile.start()
+    profile.add("import", profile.since_import())  # so far: what the parser imported
+    with profile.part("import"):
+        from hgjax.host.sweep import load_sweep, plan
+    with profile.part("sweep"):
+        sweep = load_sweep(args.sweep)
     if args.plan:
         p = plan(sweep)
         if args.json:
@@ -119,7 +124,8 @@ def cmd_run(args) -> int:
     t_start = time.perf_counter()
     # First: the workers' imports run beside ours, the compile and the trials.
     with (picture_workers() if pictures else None) or contextlib.nullcontext() as workers:
-        from hgjax.host.runner import run_sweep
+        with profile.part("import"):
+            from hgjax.host.runner import run_sweep
 
         out = run_sweep(
             sweep,
@@ -135,6 +141,8 @@ def cmd_run(args) -> int:
     if process[0] == 0:
         report = "" if args.no_report else f" and {out / 'report.md'}"
         print(f"wrote {out / 'trials.parquet'}{report}")
+    if profile.enabled():
+        print(profile.table(total=profile.since_import()), flush=True)
     return 0
 
 
@@ -146,12 +154,14 @@ def _pictures_and_report(out: Path, sweep, workers, t_start: float) -> None:
 
     t_pictures = time.perf_counter()
     try:
-        drawn = write_typical(out, workers, sweep)
+        with profile.part("pictures"):
+            drawn = write_typical(out, workers, sweep)
     except UserError as err:
         print(f"pictures: none drawn ({err})", file=sys.stderr)
         drawn = []
     t_report = time.perf_counter()
-    write_report(out)
+    with profile.part("report"):
+        write_report(out)
     t_end = time.perf_counter()
     info = json.loads((out / "run.json").read_text())
     compiled = "" if info.get("compile_s") is None else f"compile {info['compile_s']:.1f} s, "
@@ -188,6 +198,20 @@ def cmd_report(args) -> int:
         print(f"wrote {write_report(Path(args.dir))}")
     if profile.enabled():
         print(profile.table(total=profile.since_import()), file=sys.stderr)
+    return 0
+
+
+def cmd_cache(args) -> int:
+    from hgjax.files import cache_dir, cached_files, clear_cache
+
+    if args.action == "clear":
+        n, size = clear_cache()
+        print(f"removed {n} files ({size / 1e6:.1f} MB) from {cache_dir()}")
+        return 0
+    print(f"cache  {cache_dir()}  (HGJAX_CACHE; clear: hgjax cache clear)")
+    for kind, files in cached_files().items():
+        size = sum(p.stat().st_size for p in files)
+        print(f"  {kind:<16} {len(files):>5} files  {size / 1e6:8.1f} MB")
     return 0
 
 
@@ -229,6 +253,12 @@ def parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument(
+        "--profile",
+        action="store_true",
+        help="print where the run's time went: import, mesh build, trace, lower, XLA "
+        "compile, trials, pictures, report (also HGJAX_PROFILE=1)",
+    )
+    r.add_argument(
         "--no-report",
         action="store_true",
         help="write the trial table only (build the report later: hgjax report DIR)",
@@ -268,6 +298,12 @@ def parser() -> argparse.ArgumentParser:
     sh.add_argument("--animate", metavar="FILE.gif", help="also the search as an animation")
     sh.add_argument("--no-render", action="store_true", help="no MuJoCo view of the hand (faster)")
     sh.set_defaults(func=cmd_show)
+
+    c = sub.add_parser("cache", help="where built meshes and compiled programs are kept")
+    c.add_argument(
+        "action", nargs="?", choices=["clear"], help="clear: remove them (rebuilt when needed)"
+    )
+    c.set_defaults(func=cmd_cache)
 
     b = sub.add_parser("bench", help="hgjax against the serial and all-cores CPU references")
     b.add_argument("--quick", action="store_true", help="a CPU-sized subset (a couple of minutes)")

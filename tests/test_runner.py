@@ -103,6 +103,16 @@ def test_chunk_size_changes_no_trial(runs):
     assert ta["outcome"].notna().all() and ta[["time_s", "force_residual"]].notna().all().all()
 
 
+def test_a_rerun_loads_its_program_and_gives_the_same_bytes(runs, tmp_path):
+    """The first run of chunks of 3 kept its program (`program_cache`); the same sweep
+    into a new directory loads it, untraced, and writes the very same table."""
+    sweep, a, _ = runs
+    assert json.loads((a / "run.json").read_text())["program_cached"] is False
+    again = run_sweep(sweep, tmp_path / "again", chunk_size=3, progress=False, report=False)
+    assert json.loads((again / "run.json").read_text())["program_cached"] is True
+    assert (again / "trials.parquet").read_bytes() == (a / "trials.parquet").read_bytes()
+
+
 def test_rerun_of_a_finished_run_changes_nothing(runs):
     sweep, a, _ = runs
     before = pd.read_parquet(a / "trials.parquet")
@@ -260,11 +270,15 @@ def test_sharding_over_devices_changes_no_trial(runs, tmp_path, devices, chunk):
             str(devices),
             "--no-progress",
             "--no-report",
+            "--profile",
         ],
         env={"XLA_FLAGS": flags},
     )
     assert r.returncode == 0, r.stderr
     assert f"devices: {devices}" in r.stdout
+    split = [line.split()[0] for line in r.stdout.splitlines()[-12:]]  # --profile's table
+    for part in ("import", "mesh", "trace", "lower", "compile", "trials", "first", "total"):
+        assert part in split, r.stdout
     assert json.loads((out / "run.json").read_text())["lanes"] == devices
     assert not (out / "report.md").exists() and "report.md" not in r.stdout  # --no-report
     tp, ta = pd.read_parquet(out / "trials.parquet"), pd.read_parquet(a / "trials.parquet")

@@ -19,6 +19,7 @@ import jax
 import numpy as np
 import pandas as pd
 
+from hgjax import profile
 from hgjax.host import checks, columns, controllers, program, rundir
 from hgjax.host.sweep import Sweep
 from hgjax.trial import rollout
@@ -52,17 +53,21 @@ def run_sweep(
     """
     t_start = time.perf_counter()
     program.enable_compilation_cache()
-    trials = checks.trials_of(sweep)
-    scenes = checks.scenes_of(sweep, trials)
+    with profile.part("sweep"):
+        trials = checks.trials_of(sweep)
+    with profile.part("mesh build"):
+        scenes = checks.scenes_of(sweep, trials)
     out = rundir.claim(out, sweep)  # the first write: the checks have passed
     done = rundir.finished_ids(out)
-    devices = jax.local_devices()
+    with profile.part("backend"):
+        devices = jax.local_devices()
     print(f"devices: {len(devices)} ({devices[0].platform})", flush=True)
     keys = columns.object_keys(trials)
     names = columns.controller_names(trials)
-    model = program.make_model(
-        devices, [scenes[key] for key in keys], controllers=laws_of(sweep, names)
-    )
+    with profile.part("model"):
+        model = program.make_model(
+            devices, [scenes[key] for key in keys], controllers=laws_of(sweep, names)
+        )
     size = program.chunk_size(devices, chunk_size or sweep.chunk_size, len(trials))
     index, count = process
     # Every process (and every rerun) cuts the same chunks and skips those all done.
@@ -77,7 +82,9 @@ def run_sweep(
                 wide = lanes or program.default_lanes(devices, size)
                 compiled = program.Program(devices, model, params, inputs, wide)
                 bar.set_postfix_str(f"compiled in {compiled.compile_s:.1f} s")
-            res = compiled(model, params, inputs, len(rows))
+                profile.mark("first trial")
+            with profile.part("trials"):
+                res = compiled(model, params, inputs, len(rows))
             rundir.write_chunk(out, rows.assign(**columns.result_columns(res, len(rows))))
             bar.update(len(rows))
     table = rundir.wait_for_all(out, trials, count)  # every process: all chunks are in
@@ -125,6 +132,7 @@ def _info(t_start, n_trials, n_run, size, compiled, model, devices) -> dict:
         "trials_run_now": n_run,
         "wall_s": round(time.perf_counter() - t_start, 3),
         "compile_s": None if compiled is None else round(compiled.compile_s, 3),
+        "program_cached": None if compiled is None else compiled.cached,
         "batch": size,
         "lanes": None if compiled is None else compiled.lanes,
         "triangles_padded": int(model.objects.v0.shape[1]),
@@ -143,7 +151,8 @@ def _report(out: Path, t_start: float, compile_s: float | None, n: int) -> None:
     from hgjax.analysis.report import write_report
 
     t_report = time.perf_counter()
-    write_report(out)
+    with profile.part("report"):
+        write_report(out)
     t_end = time.perf_counter()
     compiled = "" if compile_s is None else f"compile {compile_s:.1f} s, "
     print(

@@ -10,13 +10,16 @@ sees); the rest, the controllers' parameters included, are arrays.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jax
 
 from hgjax.trial.geometry import Triangles
 from hgjax.trial.kinematics import Hand
 from hgjax.trial.laws import BUILTINS, Controller
+
+if TYPE_CHECKING:  # physics imports probe, which imports this module
+    from hgjax.trial.physics import Physics
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,6 +38,12 @@ class Model:
     a trial picks its own by index (`rollout.TrialInputs.controller`)."""
     controller_params: tuple[Any, ...] = tuple(c.params for c in BUILTINS)
     """Each controller's parameters (pytrees), in the order of `controllers`."""
+    sensing: str = "geometric"
+    """Static: how a touch is found: "geometric" (ray casts against the true mesh,
+    `probe`) or "physics" (MJX dynamics and the fingertips' load cells, `physics`)."""
+    physics: Physics | None = None
+    """The servoed hand and the object's convex pieces (`physics.make_physics`); needed
+    by physics sensing only, which still reads `objects` for its links' test."""
 
     def with_controllers(self, controllers) -> Model:
         """The model running `controllers` (`laws.Controller`s): their functions in the
@@ -49,6 +58,6 @@ class Model:
 
 jax.tree_util.register_dataclass(
     Model,
-    data_fields=["hand", "objects", "controller_params"],
-    meta_fields=["clustered", "controllers"],
+    data_fields=["hand", "objects", "controller_params", "physics"],
+    meta_fields=["clustered", "controllers", "sensing"],
 )

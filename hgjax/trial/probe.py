@@ -55,6 +55,8 @@ class Touch(NamedTuple):
     at: Contact  # the new contacts, the old ones where not ok; true normals (no noise)
     path: jnp.ndarray  # (k,) length of the fingertip's motion, m
     reach_failed: jnp.ndarray  # (k,) bool: a surface was found but IK or a link said no
+    time: jnp.ndarray | None = None  # () s the probe took in physics sensing; None: the
+    # time model's (path / speed + dwell, `rollout`)
 
 
 def _cast(model: Model, pose: Pose, origin, direction, length) -> geometry.Hit:

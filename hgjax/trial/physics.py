@@ -1,0 +1,407 @@
+"""Physics sensing: each probe is real MJX dynamics, each touch read from a load cell.
+
+The hand of `scenes.physics` has a position servo on every hinge and a 6-axis
+force/torque sensor in each spherical fingertip. A probe is motion: IK of the fingertip
+sphere's centre (`kinematics.ik`) gives joint setpoints at the ends of its segments —
+retract along the normal by the clearance, translate by Δx, approach along the old −n up
+to `approach_max` — and the setpoints move between them at `params.speed`. Translation
+and approach are a guarded move: a finger stops the moment its load cell reads more than
+`TOUCH_FORCE`, and from there its servo presses along the force with `PRESS_FORCE`
+(the unit force of the law) and settles for `SETTLE_STEPS`. The contact point and normal
+are then those of the load cell's wrench (`contact_from_wrench`), never MJX's contact
+list. The object is held in place during the search (its free joint reset every step);
+`hold` lets it go.
+
+Time is the simulation's: steps × timestep. A probe whose approach meets nothing, or
+whose links would pass through the object (the geometric trial's test on the true mesh,
+`links_clear`), fails, and the finger is put back on its old contact for the next
+probe (that return is not simulated). The geometric probe's wrap round an edge after a
+missed approach is not done here: such a probe fails and the state machine recovers.
+
+Every function is for one trial and takes the model first; `model.physics` is the
+`Physics` of `make_physics`, one object per physics model (`pose.obj` is not read).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import mujoco
+
+with contextlib.redirect_stdout(io.StringIO()):  # MJX prints a line per missing optional backend
+    from mujoco import mjx
+
+from hgjax.trial import kinematics
+from hgjax.trial.kinematics import PITCH_WEIGHT, Hand
+from hgjax.trial.params import ControllerParams
+from hgjax.trial.probe import TINY, Contact, Pose, Touch, links_clear
+from scenes import physics as scene
+from scenes.scene import APPROACH_STAGES, DOFS_PER_FINGER, hand_info, open_pose
+
+TOUCH_FORCE = 0.05
+"""N. A guarded move stops when its load cell reads more than this: a twentieth of the
+press, well above the sensor's reading in free motion (the tip's own inertia, ~1e-4 N)."""
+PRESS_FORCE = 1.0
+"""N. The unit force of the law, as the servo's static push along the sensed normal."""
+SETTLE_STEPS = 40
+"""Steps a finger presses before its wrench is read (0.16 s): the servo settles to
+within 1e-3 of its press force (`bench/physics_servo.py`)."""
+HOLD_FORCE = 0.5
+"""N on the released object, along each of ±x, ±y, ±z in turn, for the hold test: half
+the unit squeeze, so friction (μ = 1) between two fingers could bear it four times."""
+HOLD_STEPS = 100
+"""Steps the disturbance acts (0.4 s): a free object under it would move 0.3 m."""
+HOLD_TOLERANCE = 0.003
+"""m. The grasp holds if the object's centre moves less than this under every push."""
+
+
+class Physics(NamedTuple):
+    """The MJX model of `scenes.physics.physics_model` and what a trial reads of it."""
+
+    model: mjx.Model
+    hand: Hand  # the kinematic hand whose tip sites are the sphere centres (IK)
+    centre_site: jnp.ndarray  # (k,) int32 load-cell sites in `model`
+    force_adr: jnp.ndarray  # (k,) int32 sensordata address of each force sensor
+    torque_adr: jnp.ndarray  # (k,) int32 sensordata address of each torque sensor
+    object_body: jnp.ndarray  # () int32
+    object_qpos: jnp.ndarray  # () int32 first qpos of the object's free joint
+    object_dof: jnp.ndarray  # () int32 first dof of the object's free joint
+    force_noise: jnp.ndarray  # () N, std of Gaussian noise on each force component
+    torque_noise: jnp.ndarray  # () N m, std of Gaussian noise on each torque component
+
+
+def make_physics(mj_model: mujoco.MjModel, *, force_noise=0.0, torque_noise=0.0) -> Physics:
+    """The `Physics` of a model built by `scenes.physics.physics_model`; sensor noise
+    (standard deviations, N and N m) off by default."""
+    name = lambda t, n: mujoco.mj_name2id(mj_model, t, n)  # noqa: E731
+    hand_m = scene.centre_hand_model()
+    info = hand_info(hand_m)
+    centres = [name(mujoco.mjtObj.mjOBJ_SITE, s) for s in scene.CENTRE_SITES]
+    hand = Hand(
+        model=mjx.put_model(hand_m),
+        tip_site=jnp.asarray(
+            [mujoco.mj_name2id(hand_m, mujoco.mjtObj.mjOBJ_SITE, s) for s in scene.CENTRE_SITES],
+            jnp.int32,
+        ),
+        link_body=jnp.asarray(info.link_body),
+        joint=jnp.asarray(info.joint),
+        lower=jnp.asarray(info.lower),
+        upper=jnp.asarray(info.upper),
+    )
+    joint = name(mujoco.mjtObj.mjOBJ_JOINT, scene.OBJECT_BODY)
+    adr = lambda names: jnp.asarray(  # noqa: E731
+        [mj_model.sensor_adr[name(mujoco.mjtObj.mjOBJ_SENSOR, s)] for s in names], jnp.int32
+    )
+    return Physics(
+        model=mjx.put_model(mj_model),
+        hand=hand,
+        centre_site=jnp.asarray(centres, jnp.int32),
+        force_adr=adr(scene.FORCE_SENSORS),
+        torque_adr=adr(scene.TORQUE_SENSORS),
+        object_body=jnp.int32(name(mujoco.mjtObj.mjOBJ_BODY, scene.OBJECT_BODY)),
+        object_qpos=jnp.int32(mj_model.jnt_qposadr[joint]),
+        object_dof=jnp.int32(mj_model.jnt_dofadr[joint]),
+        force_noise=jnp.asarray(force_noise, float),
+        torque_noise=jnp.asarray(torque_noise, float),
+    )
+
+
+# --------------------------------------------------------------------------- sensing
+
+
+def contact_from_wrench(force, torque, centre, radius):
+    """The contact on a spherical fingertip from the wrench it bears (Bicchi et al. 1993).
+
+    A soft-finger contact at p on the sphere |p − c| = r, with the object's outward
+    normal n there (p = c − r n), passes a force F and a moment τ n about n; about the
+    centre the wrench is (F, m) with m = −r n × F + τ n. Writing n = α F̂ + w (w ⊥ F̂),
+    the part of m across F̂ is (τ − r|F| J) w with J w = w × F̂, a rotation by 90°
+    there, and m·F̂ = τ α; with |n| = 1 these give τ² as the positive root of
+    s² + (r²|F|² − |m|²) s − (m·F̂)² r²|F|² = 0, then w, then α > 0 (the line of action
+    enters the sphere where the force pushes in). Without torsion this is the point
+    where the line of action of F meets the sphere.
+
+    Args:
+      force: (..., 3) force on the fingertip from the object, N (world frame).
+      torque: (..., 3) its moment about the centre, N m.
+      centre: (..., 3) the sphere's centre, m.
+      radius: the sphere's radius, m.
+
+    Returns:
+      x: (..., 3) the contact point, m; n: (..., 3) the object's outward unit normal
+      there; torsion: (...,) the moment about n, N m. A wrench whose line of action
+      misses the sphere gives the point nearest to it.
+    """
+    f = jnp.linalg.norm(force, axis=-1, keepdims=True)
+    f_hat = force / jnp.maximum(f, TINY)
+    along = jnp.sum(torque * f_hat, axis=-1, keepdims=True)
+    across = torque - along * f_hat
+    big_r2 = (radius * f) ** 2
+    m2 = jnp.sum(torque**2, axis=-1, keepdims=True)
+    b = big_r2 - m2
+    s = 0.5 * (-b + jnp.sqrt(b**2 + 4 * along**2 * big_r2))
+    tau = jnp.sign(along) * jnp.sqrt(s)
+    w = (tau * across + radius * f * jnp.cross(across, f_hat)) / jnp.maximum(s + big_r2, TINY2)
+    alpha = jnp.sqrt(jnp.maximum(1.0 - jnp.sum(w**2, axis=-1, keepdims=True), 0.0))
+    n = alpha * f_hat + w
+    n = n / jnp.linalg.norm(n, axis=-1, keepdims=True)
+    return centre - radius * n, n, tau[..., 0]
+
+
+TINY2 = 1e-30
+"""Below this (N² m²) a wrench is no wrench."""
+
+
+def _load(phys: Physics, d: mjx.Data):
+    """Force on each fingertip from the object and its moment about the centre, world
+    frame (k, 3) each: the load cell reads the wrench the distal link passes to the tip,
+    in the site's frame, which balances the contact's."""
+    rot = d.site_xmat[phys.centre_site]  # (k, 3, 3) site-to-world
+    read = lambda adr: d.sensordata[adr[:, None] + jnp.arange(3)]  # noqa: E731
+    return -jnp.einsum("kij,kj->ki", rot, read(phys.force_adr)), -jnp.einsum(
+        "kij,kj->ki", rot, read(phys.torque_adr)
+    )
+
+
+def _sensed(phys: Physics, d: mjx.Data, key):
+    """The contact each load cell reads (x, n (k, 3)), with the sensor noise."""
+    force, torque = _load(phys, d)
+    kf, kt = jax.random.split(key)
+    force = force + phys.force_noise * jax.random.normal(kf, force.shape, force.dtype)
+    torque = torque + phys.torque_noise * jax.random.normal(kt, torque.shape, torque.dtype)
+    x, n, _ = contact_from_wrench(force, torque, d.site_xpos[phys.centre_site], scene.TIP_RADIUS)
+    return x, n
+
+
+# --------------------------------------------------------------------------- motion
+
+
+def _mat_to_quat(r):
+    """Unit quaternion (4,) wxyz of a rotation matrix (3, 3): Shepperd's method, the
+    largest of the four squared components picked without a branch."""
+    t = jnp.trace(r)
+    cands = jnp.stack(
+        [
+            jnp.array([1 + t, r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]),
+            jnp.array(
+                [r[2, 1] - r[1, 2], 1 + 2 * r[0, 0] - t, r[0, 1] + r[1, 0], r[0, 2] + r[2, 0]]
+            ),
+            jnp.array(
+                [r[0, 2] - r[2, 0], r[0, 1] + r[1, 0], 1 + 2 * r[1, 1] - t, r[1, 2] + r[2, 1]]
+            ),
+            jnp.array(
+                [r[1, 0] - r[0, 1], r[0, 2] + r[2, 0], r[1, 2] + r[2, 1], 1 + 2 * r[2, 2] - t]
+            ),
+        ]
+    )
+    q = cands[jnp.argmax(jnp.array([t, r[0, 0], r[1, 1], r[2, 2]]))]
+    q = q / jnp.linalg.norm(q)
+    return q * jnp.where(q[0] < 0, -1.0, 1.0)
+
+
+def _data(phys: Physics, pose: Pose, q) -> mjx.Data:
+    """Data at rest with the hand at q (nq,) and the object at its pose."""
+    m = phys.model
+    d = mjx.make_data(m)
+    obj = jnp.concatenate([pose.pos, _mat_to_quat(pose.rot)]).astype(d.qpos.dtype)
+    qpos = jax.lax.dynamic_update_slice(d.qpos.at[: q.shape[0]].set(q), obj, (phys.object_qpos,))
+    return mjx.kinematics(m, d.replace(qpos=qpos, ctrl=q.astype(d.ctrl.dtype)))
+
+
+def _held_in_place(phys: Physics, d: mjx.Data, d0: mjx.Data) -> mjx.Data:
+    """d with the object put back where d0 has it, at rest."""
+    obj = jax.lax.dynamic_slice(d0.qpos, (phys.object_qpos,), (7,))
+    return d.replace(
+        qpos=jax.lax.dynamic_update_slice(d.qpos, obj, (phys.object_qpos,)),
+        qvel=jax.lax.dynamic_update_slice(d.qvel, jnp.zeros(6, d.qvel.dtype), (phys.object_dof,)),
+    )
+
+
+def _press(phys: Physics, d: mjx.Data, direction, force):
+    """Joint setpoints (nq,) that push each fingertip along `direction` (k, 3) with
+    `force` (N) from where it is in d: the servo's static torque Jᵀ F at the tip's
+    centre, so q_set = q + Jᵀ F / KP (a normal force passes through the centre)."""
+    q = d.qpos[: phys.hand.lower.shape[0]]
+    centre = d.site_xpos[phys.centre_site]
+    offsets = [
+        kinematics.hinge_jacobian(phys.hand, d, i, centre[i]).T @ (force * direction[i])
+        for i in range(centre.shape[0])
+    ]
+    return q + jnp.concatenate(offsets) / scene.KP
+
+
+class _Motion(NamedTuple):
+    """Where a motion left the hand."""
+
+    d: mjx.Data  # the last step's data
+    touched: jnp.ndarray  # (k,) bool: the guard tripped
+    path: jnp.ndarray  # (k,) m travelled by each fingertip centre
+    steps: jnp.ndarray  # () int32 physics steps taken
+
+
+def _move(phys, params, pose, q, hold, waypoints, lengths, guard_from, move) -> _Motion:
+    """Servo the fingers in `move` (k,) through joint `waypoints` (W, nq), from q.
+
+    The setpoint runs from `hold` (nq,) through the waypoints in straight joint-space
+    lines, segment j taking lengths[j] / speed seconds (lengths (W,) of its fingertip
+    path, m); the fingers not moving keep `hold`. From segment `guard_from` on, a moving
+    finger whose load cell reads more than `TOUCH_FORCE` stops there and presses with
+    `PRESS_FORCE` along what it reads; the motion ends when every touched finger has
+    pressed `SETTLE_STEPS` steps and the rest have run their whole path.
+    """
+    dt = phys.model.opt.timestep
+    counts = jnp.maximum(jnp.ceil(lengths / (params.speed * dt)), 1).astype(jnp.int32)
+    ends = jnp.cumsum(counts)
+    starts = ends - counts
+    guard_at = starts[guard_from]
+    points = jnp.concatenate([hold[None], waypoints])
+    dofs = lambda v: jnp.repeat(v, DOFS_PER_FINGER)  # noqa: E731
+    k = move.shape[0]
+    d0 = _data(phys, pose, q).replace(ctrl=hold.astype(q.dtype))
+
+    def setpoint(i):
+        j = jnp.clip(jnp.searchsorted(ends, i, side="right"), 0, counts.shape[0] - 1)
+        frac = jnp.clip((i - starts[j] + 1) / counts[j], 0.0, 1.0)
+        return points[j] + frac * (points[j + 1] - points[j])
+
+    def body(c):
+        d, i, touched, settled, press, path = c
+        ctrl = jnp.where(dofs(move & ~touched), setpoint(i), press)
+        before = d.site_xpos[phys.centre_site]
+        d = mjx.step(phys.model, _held_in_place(phys, d.replace(ctrl=ctrl), d0))
+        force, _ = _load(phys, d)
+        magnitude = jnp.linalg.norm(force, axis=-1)
+        new = move & ~touched & (i >= guard_at) & (magnitude > TOUCH_FORCE)
+        # Press along the object's push on the tip, reversed: into the surface.
+        aim = _press(phys, d, -force / jnp.maximum(magnitude, TINY)[:, None], PRESS_FORCE)
+        press = jnp.where(dofs(new), aim, press)
+        touched = touched | new
+        path = path + jnp.linalg.norm(d.site_xpos[phys.centre_site] - before, axis=-1)
+        return d, i + 1, touched, jnp.where(touched, settled + 1, 0), press, path
+
+    def running(c):
+        _, i, touched, settled, _, _ = c
+        settling = jnp.any(touched & (settled < SETTLE_STEPS))
+        return settling | ((i < ends[-1]) & jnp.any(move & ~touched))
+
+    zero = jnp.zeros(k, jnp.int32)
+    carry = (d0, jnp.int32(0), jnp.zeros(k, bool), zero, hold, jnp.zeros(k, q.dtype))
+    d, steps, touched, _, _, path = jax.lax.while_loop(running, body, carry)
+    return _Motion(d=d, touched=touched, path=path, steps=steps)
+
+
+def _touch(model, params, pose, at: Contact, motion: _Motion, move, key) -> Touch:
+    """The Touch a motion gives: the sensed contacts of the fingers that touched with
+    their links clear of the object; the old contact elsewhere."""
+    phys = model.physics
+    d = motion.d
+    nq = phys.hand.lower.shape[0]
+    x, n = _sensed(phys, d, key)
+    pts = kinematics.link_points(phys.hand, d.qpos[:nq])
+    clear = links_clear(model, params, pose, pts)
+    ok = move & motion.touched & clear
+    q = jnp.where(jnp.repeat(ok, DOFS_PER_FINGER), d.qpos[:nq].astype(at.q.dtype), at.q)
+    return Touch(
+        ok=ok,
+        at=Contact(q=q, x=jnp.where(ok[:, None], x, at.x), n=jnp.where(ok[:, None], n, at.n)),
+        path=jnp.where(move, motion.path, 0.0),
+        reach_failed=move & motion.touched & ~clear,
+        time=motion.steps * phys.model.opt.timestep,
+    )
+
+
+def _centres(phys: Physics, q):
+    return kinematics.link_points(phys.hand, q)[:, -1]
+
+
+def probe(model, params: ControllerParams, pose: Pose, at: Contact, dx, move, key=None) -> Touch:
+    """Probe with the fingers in `move` (k,) from their contacts `at` by dx (k, 3), m:
+    `hgjax.trial.probe.probe` in physics. `key`: the sensor noise's PRNG key."""
+    phys = model.physics
+    key = jax.random.key(0) if key is None else key
+    q, x, n = at
+    r = scene.TIP_RADIUS
+    here = _centres(phys, q)
+    up = x + (r + params.clearance) * n
+    ends = [up, up + dx, up + dx - params.approach_max * n]
+    waypoints, q_i = [], q
+    for end in ends:
+        q_i = kinematics.ik(phys.hand, q_i, jnp.where(move[:, None], end, here)).q
+        waypoints.append(q_i)
+    lengths = jnp.stack(
+        [
+            jnp.max(jnp.where(move, jnp.linalg.norm(v, axis=-1), 0.0))
+            for v in (up - here, dx, params.approach_max * n)
+        ]
+    )
+    d = _data(phys, pose, q)
+    hold = _press(phys, d, -n, PRESS_FORCE)
+    motion = _move(phys, params, pose, q, hold, jnp.stack(waypoints), lengths, 1, move)
+    return _touch(model, params, pose, at, motion, move, key)
+
+
+def first_touch(model, params: ControllerParams, pose: Pose, key=None):
+    """Close the open hand until each fingertip meets the object: `probe.first_touch` in
+    physics. Each fingertip's centre follows the straight line from the open hand toward
+    the other finger, through `APPROACH_STAGES` IK waypoints with the distal link held
+    along the line, a guarded move the whole way.
+
+    Returns a `Touch` and whether the open hand's links are clear of the object.
+    """
+    phys = model.physics
+    key = jax.random.key(0) if key is None else key
+    dtype = phys.hand.lower.dtype
+    q0 = jnp.asarray(open_pose(), dtype)
+    start = _centres(phys, q0)
+    k = start.shape[0]
+    end = start * jnp.array([0.0, 1.0, 1.0], dtype)  # the line's end: x = 0
+    frac = jnp.arange(1, APPROACH_STAGES + 1, dtype=dtype) / APPROACH_STAGES
+    pitch = jnp.full(k, jnp.pi / 2, dtype)
+
+    def stage(q, target):
+        q = kinematics.ik(phys.hand, q, target, pitch, PITCH_WEIGHT).q
+        return q, q
+
+    _, waypoints = jax.lax.scan(stage, q0, start + frac[:, None, None] * (end - start))
+    lengths = jnp.full(
+        APPROACH_STAGES, jnp.max(jnp.linalg.norm(end - start, axis=-1)) / APPROACH_STAGES
+    )
+    move = jnp.ones(k, bool)
+    motion = _move(phys, params, pose, q0, q0, waypoints, lengths, 0, move)
+    at = Contact(q=q0, x=start, n=jnp.zeros_like(start))
+    touch = _touch(model, params, pose, at, motion, move, key)
+    clear = links_clear(model, params, pose, kinematics.link_points(model.hand, q0))
+    return touch, jnp.all(clear)
+
+
+def hold(model, params: ControllerParams, pose: Pose, at: Contact) -> jnp.ndarray:
+    """Whether the grasp at `at` holds the object: () bool.
+
+    The fingers press along their sensed normals with `PRESS_FORCE` and settle with the
+    object still held; then the object is let go and pushed with `HOLD_FORCE` along
+    ±x, ±y, ±z in turn (each from the settled state) for `HOLD_STEPS`. It holds if the
+    object's centre moved less than `HOLD_TOLERANCE` under every push.
+    """
+    phys = model.physics
+    d0 = _data(phys, pose, at.q)
+    ctrl = _press(phys, d0, -at.n, PRESS_FORCE)
+    d0 = d0.replace(ctrl=ctrl)
+
+    def settle(d, _):
+        return mjx.step(phys.model, _held_in_place(phys, d, d0)), None
+
+    d, _ = jax.lax.scan(settle, d0, None, length=SETTLE_STEPS)
+    start = d.xpos[phys.object_body]
+    pushes = jnp.concatenate([jnp.eye(3), -jnp.eye(3)]) * HOLD_FORCE
+
+    def pushed(push):
+        wrench = jnp.zeros_like(d.xfrc_applied[0]).at[:3].set(push)
+        load = d.replace(xfrc_applied=d.xfrc_applied.at[phys.object_body].set(wrench))
+        free, _ = jax.lax.scan(lambda d, _: (mjx.step(phys.model, d), None), load, None, HOLD_STEPS)
+        return jnp.linalg.norm(free.xpos[phys.object_body] - start)
+
+    return jnp.all(jax.vmap(pushed)(pushes) < HOLD_TOLERANCE)

@@ -18,10 +18,12 @@ pushed. Gravity is off (the search holds the object; `hold` applies its own load
 
 from __future__ import annotations
 
+import dataclasses
+
 import mujoco
 import numpy as np
 
-from scenes.scene import FINGERS, HAND_XML
+from scenes.scene import FINGERS, HAND_XML, dls_ik, hand_info
 
 TIP_RADIUS = 0.0065
 """Radius of the rounded fingertip (m): the distal capsule's end cap in `hand.xml`."""
@@ -94,6 +96,15 @@ def hand_spec() -> mujoco.MjSpec:
 def centre_hand_model() -> mujoco.MjModel:
     """The hand alone (8 hinges, no object) with the centre sites, for IK."""
     return hand_spec().compile()
+
+
+def centre_ik(q0, targets) -> np.ndarray:
+    """Joint angles (nq,) that put the fingertip spheres' centres on `targets` (k, 3), m:
+    MuJoCo C damped least squares (`scene.dls_ik`, 50 iterations) from q0 (nq,)."""
+    m = centre_hand_model()
+    centres = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, s) for s in CENTRE_SITES]
+    info = dataclasses.replace(hand_info(m), tip_site=np.array(centres))
+    return dls_ik(m, mujoco.MjData(m), info, q0, np.asarray(targets), 50, 1e-3)
 
 
 def physics_model(pieces, *, max_contact_points: int = 8) -> mujoco.MjModel:

@@ -22,6 +22,9 @@ if TYPE_CHECKING:  # physics imports probe, which imports this module
     from hgjax.trial.physics import Physics
 
 
+SENSINGS = ("geometric", "physics")
+
+
 @dataclasses.dataclass(frozen=True)
 class Model:
     hand: Hand
@@ -44,6 +47,10 @@ class Model:
     physics: Physics | None = None
     """The servoed hand and the object's convex pieces (`physics.make_physics`); needed
     by physics sensing only, which still reads `objects` for its links' test."""
+
+    def __post_init__(self):
+        if self.sensing not in SENSINGS:
+            raise ValueError(f"sensing must be one of {SENSINGS}, not {self.sensing!r}")
 
     def with_controllers(self, controllers) -> Model:
         """The model running `controllers` (`laws.Controller`s): their functions in the

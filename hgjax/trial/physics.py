@@ -55,6 +55,9 @@ HOLD_FORCE = 0.5
 the unit squeeze, so friction (μ = 1) between two fingers could bear it four times."""
 HOLD_STEPS = 100
 """Steps the disturbance acts (0.4 s): a free object under it would move 0.3 m."""
+TINY2 = 1e-30
+"""Below this (N² m²) a wrench is no wrench."""
+
 HOLD_TOLERANCE = 0.003
 """m. The grasp holds if the object's centre moves less than this under every push."""
 
@@ -142,18 +145,17 @@ def contact_from_wrench(force, torque, centre, radius):
     across = torque - along * f_hat
     big_r2 = (radius * f) ** 2
     m2 = jnp.sum(torque**2, axis=-1, keepdims=True)
-    b = big_r2 - m2
-    s = 0.5 * (-b + jnp.sqrt(b**2 + 4 * along**2 * big_r2))
+    b, c = big_r2 - m2, (along * radius * f) ** 2
+    root = jnp.sqrt(b**2 + 4 * c)
+    # The positive root, in the form without cancellation for either sign of b.
+    s = jnp.where(b > 0, 2 * c / jnp.maximum(b + root, TINY2), 0.5 * (root - b))
     tau = jnp.sign(along) * jnp.sqrt(s)
     w = (tau * across + radius * f * jnp.cross(across, f_hat)) / jnp.maximum(s + big_r2, TINY2)
     alpha = jnp.sqrt(jnp.maximum(1.0 - jnp.sum(w**2, axis=-1, keepdims=True), 0.0))
     n = alpha * f_hat + w
-    n = n / jnp.linalg.norm(n, axis=-1, keepdims=True)
+    n = n / jnp.maximum(jnp.linalg.norm(n, axis=-1, keepdims=True), TINY)
     return centre - radius * n, n, tau[..., 0]
 
-
-TINY2 = 1e-30
-"""Below this (N² m²) a wrench is no wrench."""
 
 
 def _load(phys: Physics, d: mjx.Data):
@@ -203,8 +205,9 @@ def _mat_to_quat(r):
     return q * jnp.where(q[0] < 0, -1.0, 1.0)
 
 
-def _data(phys: Physics, pose: Pose, q) -> mjx.Data:
-    """Data at rest with the hand at q (nq,) and the object at its pose."""
+def rest(phys: Physics, pose: Pose, q) -> mjx.Data:
+    """Data at rest, its kinematics done: the hand at q (nq,) with its servos' setpoints
+    there, the object at its pose."""
     m = phys.model
     d = mjx.make_data(m)
     obj = jnp.concatenate([pose.pos, _mat_to_quat(pose.rot)]).astype(d.qpos.dtype)
@@ -212,13 +215,15 @@ def _data(phys: Physics, pose: Pose, q) -> mjx.Data:
     return mjx.kinematics(m, d.replace(qpos=qpos, ctrl=q.astype(d.ctrl.dtype)))
 
 
-def _held_in_place(phys: Physics, d: mjx.Data, d0: mjx.Data) -> mjx.Data:
-    """d with the object put back where d0 has it, at rest."""
-    obj = jax.lax.dynamic_slice(d0.qpos, (phys.object_qpos,), (7,))
-    return d.replace(
+def step(phys: Physics, d: mjx.Data, held: mjx.Data) -> mjx.Data:
+    """One `mjx.step` of d with the object first put back where `held` has it, at rest:
+    how the search holds the object in place."""
+    obj = jax.lax.dynamic_slice(held.qpos, (phys.object_qpos,), (7,))
+    d = d.replace(
         qpos=jax.lax.dynamic_update_slice(d.qpos, obj, (phys.object_qpos,)),
         qvel=jax.lax.dynamic_update_slice(d.qvel, jnp.zeros(6, d.qvel.dtype), (phys.object_dof,)),
     )
+    return mjx.step(phys.model, d)
 
 
 def _press(phys: Physics, d: mjx.Data, direction, force):
@@ -261,7 +266,7 @@ def _move(phys, params, pose, q, hold, waypoints, lengths, guard_from, move) -> 
     points = jnp.concatenate([hold[None], waypoints])
     dofs = lambda v: jnp.repeat(v, DOFS_PER_FINGER)  # noqa: E731
     k = move.shape[0]
-    d0 = _data(phys, pose, q).replace(ctrl=hold.astype(q.dtype))
+    d0 = rest(phys, pose, q).replace(ctrl=hold.astype(q.dtype))
 
     def setpoint(i):
         j = jnp.clip(jnp.searchsorted(ends, i, side="right"), 0, counts.shape[0] - 1)
@@ -272,7 +277,7 @@ def _move(phys, params, pose, q, hold, waypoints, lengths, guard_from, move) -> 
         d, i, touched, settled, press, path = c
         ctrl = jnp.where(dofs(move & ~touched), setpoint(i), press)
         before = d.site_xpos[phys.centre_site]
-        d = mjx.step(phys.model, _held_in_place(phys, d.replace(ctrl=ctrl), d0))
+        d = step(phys, d.replace(ctrl=ctrl), d0)
         force, _ = _load(phys, d)
         magnitude = jnp.linalg.norm(force, axis=-1)
         new = move & ~touched & (i >= guard_at) & (magnitude > TOUCH_FORCE)
@@ -338,7 +343,7 @@ def probe(model, params: ControllerParams, pose: Pose, at: Contact, dx, move, ke
             for v in (up - here, dx, params.approach_max * n)
         ]
     )
-    d = _data(phys, pose, q)
+    d = rest(phys, pose, q)
     hold = _press(phys, d, -n, PRESS_FORCE)
     motion = _move(phys, params, pose, q, hold, jnp.stack(waypoints), lengths, 1, move)
     return _touch(model, params, pose, at, motion, move, key)
@@ -387,12 +392,12 @@ def hold(model, params: ControllerParams, pose: Pose, at: Contact) -> jnp.ndarra
     object's centre moved less than `HOLD_TOLERANCE` under every push.
     """
     phys = model.physics
-    d0 = _data(phys, pose, at.q)
+    d0 = rest(phys, pose, at.q)
     ctrl = _press(phys, d0, -at.n, PRESS_FORCE)
     d0 = d0.replace(ctrl=ctrl)
 
     def settle(d, _):
-        return mjx.step(phys.model, _held_in_place(phys, d, d0)), None
+        return step(phys, d, d0), None
 
     d, _ = jax.lax.scan(settle, d0, None, length=SETTLE_STEPS)
     start = d.xpos[phys.object_body]

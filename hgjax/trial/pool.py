@@ -17,7 +17,7 @@ import jax.numpy as jnp
 from hgjax.names import Outcome
 from hgjax.trial.model import Model
 from hgjax.trial.params import ControllerParams
-from hgjax.trial.rollout import Result, Trial, TrialInputs, init, result, running, step
+from hgjax.trial.rollout import Result, Trial, TrialInputs, finish, init, running, step
 
 SEGMENT = 16
 """Probes a `pool` steps between looks at which lanes are free."""
@@ -58,17 +58,17 @@ def pool(
     count = jnp.int32(n) if count is None else jnp.clip(count, 0, n).astype(jnp.int32)
     advance = jax.vmap(lambda i, s: step(model, params, i, s))
     start = jax.vmap(lambda i: init(model, params, i))
-    finish = jax.vmap(result)
+    done = jax.vmap(lambda i, s: finish(model, params, i, s))
     take = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)  # noqa: E731
     s0 = _empty_lanes(model, params, inputs, lanes)
     out = jax.tree.map(
         lambda a: jnp.zeros((n,) + a.shape[1:], a.dtype),
-        jax.eval_shape(finish, take(inputs, jnp.zeros(lanes, jnp.int32)), s0),
+        jax.eval_shape(done, take(inputs, jnp.zeros(lanes, jnp.int32)), s0),
     )
 
     def write(out, s, trial, which):
         """Results of the lanes in `which` into their trials' rows of `out`."""
-        res = finish(take(inputs, jnp.maximum(trial, 0)), s)
+        res = done(take(inputs, jnp.maximum(trial, 0)), s)
         rows = jnp.where(which & (trial >= 0), trial, n)  # row n: dropped
         return jax.tree.map(lambda o, r: o.at[rows].set(r, mode="drop"), out, res)
 

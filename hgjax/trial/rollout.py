@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hgjax.names import Outcome
-from hgjax.trial import controller, laws, machine, probe, sensing
+from hgjax.trial import controller, laws, machine, physics, probe, sensing
 from hgjax.trial.geometry import quat_to_mat
 from hgjax.trial.machine import Fingers, Phase
 from hgjax.trial.model import Model
@@ -77,15 +77,39 @@ class Result(NamedTuple):
     spread_steps: jnp.ndarray  # () `spread` of the last HISTORY contacts, in step sizes
     x: jnp.ndarray  # (k, 3) final contacts, m
     n: jnp.ndarray  # (k, 3) final sensed normals
+    held: jnp.ndarray | None = None  # () bool, physics sensing only: a done grasp held the
+    # released object against every push (`physics.hold`); None in geometric sensing
 
 
 def _pose(inputs: TrialInputs) -> Pose:
     return Pose(rot=quat_to_mat(inputs.quat), pos=inputs.pos, obj=inputs.obj)
 
 
-def _elapsed(path, move, params):
-    """Time of one control step: fingers move together, the slowest sets the pace."""
-    return jnp.max(jnp.where(move, path / params.speed + params.dwell, 0.0))
+def _elapsed(touch: probe.Touch, move, params):
+    """Time of one control step: the physics simulation's where it ran one, else the
+    time model's, where the fingers move together and the slowest sets the pace."""
+    if touch.time is not None:
+        return touch.time
+    return jnp.max(jnp.where(move, touch.path / params.speed + params.dwell, 0.0))
+
+
+def _first_touch(model: Model, params: ControllerParams, pose: Pose, key):
+    """The first touch, its sensed normals (k, 3) and whether the open hand is clear, in
+    the model's sensing; `key` draws the sensor noise."""
+    if model.sensing == "physics":
+        touch, clear = physics.first_touch(model, params, pose, key)
+        return touch, touch.at.n, clear
+    touch, clear = probe.first_touch(model, params, pose)
+    return touch, sensing.sense(key, touch.at.n, params), clear
+
+
+def _probe(model: Model, params: ControllerParams, pose: Pose, at: Contact, dx, move, key):
+    """One probe and its sensed normals (k, 3), in the model's sensing."""
+    if model.sensing == "physics":
+        touch = physics.probe(model, params, pose, at, dx, move, key)
+        return touch, touch.at.n
+    touch = probe.probe(model, params, pose, at, dx, move)
+    return touch, sensing.sense(key, touch.at.n, params)
 
 
 def _finite(*trees):
@@ -185,9 +209,8 @@ def _positions(members, count: int) -> np.ndarray:
 
 def init(model: Model, params: ControllerParams, inputs: TrialInputs) -> Trial:
     """The trial after the first touch, every controller's fingers in their `init` state."""
-    touch, clear = probe.first_touch(model, params, _pose(inputs))
     key, sub = jax.random.split(sensing.noise_key(inputs.seed))
-    n = sensing.sense(sub, touch.at.n, params)
+    touch, n, clear = _first_touch(model, params, _pose(inputs), sub)
     x = touch.at.x
     k = x.shape[0]
     fingers = machine.init(k, x.dtype)
@@ -206,7 +229,7 @@ def init(model: Model, params: ControllerParams, inputs: TrialInputs) -> Trial:
         ),
         x_prev=x,
         n_prev=n,
-        t=_elapsed(touch.path, jnp.ones(k, bool), params),
+        t=_elapsed(touch, jnp.ones(k, bool), params),
         probes=jnp.int32(0),
         recoveries=jnp.int32(0),
         outcome=outcome.astype(jnp.int32),
@@ -228,11 +251,11 @@ def step(model: Model, params: ControllerParams, inputs: TrialInputs, s: Trial) 
     plan, states, _ = control(model, params, inputs, s)
     dx = machine.command(s.fingers, plan)
     move = machine.active(s.fingers)
-    touch = probe.probe(model, params, _pose(inputs), s.at, dx, move)
     key, sub = jax.random.split(s.key)
-    n_new = jnp.where(touch.ok[:, None], sensing.sense(sub, touch.at.n, params), n)
+    touch, sensed = _probe(model, params, _pose(inputs), s.at, dx, move, sub)
+    n_new = jnp.where(touch.ok[:, None], sensed, n)
     fingers = machine.transition(s.fingers, machine.Event(touch.ok, dx), params)
-    t = s.t + _elapsed(touch.path, move, params)
+    t = s.t + _elapsed(touch, move, params)
     done = _grasped(fingers, touch.at.x, n_new, params)
     lost = jnp.any(fingers.phase == Phase.LOST)
     timed_out = t >= params.t_max
@@ -295,11 +318,20 @@ def result(inputs: TrialInputs, s: Trial) -> Result:
     )
 
 
+def finish(model: Model, params: ControllerParams, inputs: TrialInputs, s: Trial) -> Result:
+    """`result`, and in physics sensing whether a done grasp holds the object (`held`)."""
+    res = result(inputs, s)
+    if model.sensing != "physics":
+        return res
+    held = physics.hold(model, params, _pose(inputs), s.at)
+    return res._replace(held=held & (res.outcome == Outcome.DONE))
+
+
 def simulate(model: Model, params: ControllerParams, inputs: TrialInputs) -> Result:
     """One whole trial, from the open hand to its outcome."""
     s = init(model, params, inputs)
     s = jax.lax.while_loop(running, lambda s: step(model, params, inputs, s), s)
-    return result(inputs, s)
+    return finish(model, params, inputs, s)
 
 
 def batch(model: Model, params: ControllerParams, inputs: TrialInputs) -> Result:
@@ -337,7 +369,7 @@ def trace(model: Model, params: ControllerParams, inputs: TrialInputs, probes: i
     s0 = init(model, params, inputs)
     s, rec = jax.lax.scan(body, s0, None, length=probes)
     rec = [jnp.concatenate([a[None], b]) for a, b in zip(snap(s0), rec, strict=True)]
-    return result(inputs, s), Record(*rec)
+    return finish(model, params, inputs, s), Record(*rec)
 
 
 def record_phase(model: Model, params: ControllerParams, inputs: TrialInputs, s: Trial):

@@ -1,0 +1,265 @@
+"""Physics sensing: the load cell's contact, MJX against MuJoCo C, and the trial's twin.
+
+Each test has its own reference: a brute-force NumPy search for the contact on the
+sphere; the analytic surface of a box and of a sphere, and MuJoCo C's contact list, for
+the sensed contact; `mujoco.mj_step` for MJX's dynamics; the geometric trial for the
+physics trial's outcome. float64 throughout (conftest).
+"""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from hgjax.names import Outcome
+from hgjax.trial import kinematics, physics, rollout
+from hgjax.trial.model import Model
+from hgjax.trial.params import ControllerParams
+from hgjax.trial.probe import Pose
+from hgjax.trial.sensing import seed_words
+from scenes import physics as scene
+from scenes.scene import build_scene, open_pose
+from scenes.triangles import stack, triangles_from_mesh
+
+TOL_Q = 1e-10
+"""rad. MJX and MuJoCo C step the same float64 model: measured apart by at most 1e-16 rad
+over the 80 steps of the press (2e-14 N on the load cells), so any real difference in
+collision, constraint or sensor code shows far above rounding."""
+TOL_F = 1e-9
+"""N (and N m) on the load cells' readings, for the same reason."""
+PARAMS = ControllerParams(speed=0.05)
+"""Five times the study's fingertip speed: a fifth of the steps, the same contacts."""
+
+
+# ------------------------------------------------------------------ contact_from_wrench
+
+
+def _fibonacci(count):
+    i = np.arange(count) + 0.5
+    z = 1 - 2 * i / count
+    phi = np.pi * (1 + 5**0.5) * i
+    return np.c_[np.sqrt(1 - z**2) * np.cos(phi), np.sqrt(1 - z**2) * np.sin(phi), z]
+
+
+def _brute_force(force, torque, radius):
+    """The object's normal n at the contact by search over the sphere: a contact at
+    c − r n with force F leaves m + r n × F, which a soft finger can only make along n;
+    the candidate (n·F > 0) whose leftover is most nearly along n, on a grid of 20,000
+    directions, then twice on a finer patch around the best."""
+
+    def residual(n):
+        left = torque + radius * np.cross(n, force)
+        return np.linalg.norm(np.cross(left, n), axis=-1) - 1e9 * (n @ force < 0)
+
+    n = _fibonacci(20_000)
+    best = n[np.argmin(np.where(n @ force > 0, residual(n), np.inf))]
+    for half in (0.03, 0.0006):
+        e1 = np.cross(best, [1.0, 0, 0] if abs(best[0]) < 0.9 else [0, 1.0, 0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(best, e1)
+        a, b = np.meshgrid(*(np.linspace(-half, half, 201),) * 2)
+        cand = best + a.reshape(-1, 1) * e1 + b.reshape(-1, 1) * e2
+        cand /= np.linalg.norm(cand, axis=1, keepdims=True)
+        best = cand[np.argmin(np.where(cand @ force > 0, residual(cand), np.inf))]
+    return best
+
+
+unit = st.tuples(*(st.floats(-1, 1),) * 3).filter(lambda v: np.linalg.norm(v) > 0.1)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    n=unit,
+    tangent=unit,
+    tilt=st.floats(0.0, 0.7),
+    magnitude=st.floats(0.1, 5.0),
+    torsion=st.floats(-0.3, 0.3),
+    radius=st.floats(0.003, 0.02),
+    centre=st.tuples(*(st.floats(-0.1, 0.1),) * 3),
+)
+def test_contact_from_wrench_matches_brute_force(
+    n, tangent, tilt, magnitude, torsion, radius, centre
+):
+    """A soft-finger contact anywhere on the sphere, its force up to 40° off the normal
+    and a torsion up to 0.3 r|F|: the closed form finds the brute-force search's normal
+    (to its grid, 3e-5 rad) and the true one, point and torsion."""
+    n = np.asarray(n) / np.linalg.norm(n)
+    t = np.cross(n, tangent)
+    if np.linalg.norm(t) < 1e-3:
+        t = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    t /= np.linalg.norm(t)
+    force = magnitude * (np.cos(tilt) * n + np.sin(tilt) * t)
+    tau = torsion * radius * magnitude
+    centre = np.asarray(centre)
+    point = centre - radius * n
+    torque = np.cross(point - centre, force) + tau * n
+    x, n_hat, tau_hat = (
+        np.asarray(v) for v in physics.contact_from_wrench(force, torque, centre, radius)
+    )
+    np.testing.assert_allclose(n_hat, _brute_force(force, torque, radius), atol=2e-4)
+    np.testing.assert_allclose(n_hat, n, atol=1e-9)
+    np.testing.assert_allclose(x, point, atol=1e-11)
+    np.testing.assert_allclose(tau_hat, tau, atol=1e-12)
+
+
+# ------------------------------------------------------------------ the sensed contact
+
+
+def _physics_model(mesh):
+    """The physics-sensing Model of a convex mesh (one piece) and its MuJoCo model; the
+    mesh's triangles serve the links' test."""
+    mj = scene.physics_model([mesh.vertices])
+    objects = stack([triangles_from_mesh(mesh.vertices, mesh.faces, dtype=np.float64)])
+    model = Model(
+        hand=kinematics.make_hand(),
+        objects=objects,
+        sensing="physics",
+        physics=physics.make_physics(mj),
+    )
+    return model, mj
+
+
+SPHERE_R = 0.03
+BOX = 0.05
+
+
+def _objects():
+    """The box and a sphere fine enough (icosphere of 5,120 faces: 1.2° between
+    neighbouring facets) that its hull's normals are the analytic sphere's to ~1°."""
+    return {
+        "cube": (trimesh.creation.box(extents=(BOX,) * 3), _true_box),
+        "sphere": (trimesh.creation.icosphere(subdivisions=4, radius=SPHERE_R), _true_sphere),
+    }
+
+
+def _true_box(p):
+    """The box's outward normal at the face nearest to p (object frame) and p's
+    distance from that face."""
+    axis = np.argmax(np.abs(p))
+    n = np.zeros(3)
+    n[axis] = np.sign(p[axis])
+    return n, abs(abs(p[axis]) - BOX / 2)
+
+
+def _true_sphere(p):
+    return p / np.linalg.norm(p), abs(np.linalg.norm(p) - SPHERE_R)
+
+
+@pytest.mark.parametrize("name", ["cube", "sphere"])
+def test_sensed_contact_is_the_true_one(name):
+    """The first touch of a tilted box and sphere: the load cells' contact lies within
+    0.5 mm of the analytic surface and its normal within 2° of the analytic one. The
+    soft contact lets the pressed tip sink into the surface (0.1–0.35 mm seen), and the
+    point read is the tip's deepest: MuJoCo C's contact at the same joint angles says
+    how deep, and the two agree to 0.1 mm (and 2° in the normal)."""
+    mesh, truth = _objects()[name]
+    model, mj = _physics_model(mesh)
+    rot = Rotation.from_rotvec([0.05, 0.35, 0.1])
+    pose = Pose(
+        rot=jnp.asarray(rot.as_matrix()), pos=jnp.array([0.0, 0.002, 0.0]), obj=jnp.int32(0)
+    )
+    touch, clear = jax.jit(physics.first_touch)(model, PARAMS, pose)
+    assert bool(clear) and np.all(touch.ok)
+    x, n = np.array(touch.at.x), np.array(touch.at.n)
+    offs = []
+    for i in range(2):
+        p = rot.inv().apply(x[i] - np.asarray(pose.pos))
+        n_true, off = truth(p)
+        offs.append(off)
+        assert off < 5e-4, f"finger {i}: {off * 1e3:.3f} mm off the surface"
+        angle = np.degrees(np.arccos(np.clip(n_true @ rot.inv().apply(n[i]), -1, 1)))
+        assert angle < 2.0, f"finger {i}: normal {angle:.2f}° off"
+    # MuJoCo C at the same joint angles: its contact list as the second reference.
+    d = mujoco.MjData(mj)
+    d.qpos[:8] = np.asarray(touch.at.q)
+    d.qpos[8:11] = np.asarray(pose.pos)
+    d.qpos[11:] = rot.as_quat()[[3, 0, 1, 2]]
+    mujoco.mj_forward(mj, d)
+    tips = [mj.geom(g).id for g in scene.TIP_BODIES]
+    for i in range(2):
+        con = [c for c in d.contact[: d.ncon] if tips[i] in (c.geom1, c.geom2)]
+        assert len(con) >= 1, f"finger {i}: no contact in MuJoCo C"
+        c = con[0]
+        normal = c.frame[:3] * (1 if c.geom1 == tips[i] else -1)  # from the tip to the object
+        assert np.degrees(np.arccos(np.clip(-normal @ n[i], -1, 1))) < 2.0
+        # MuJoCo puts the contact halfway into the overlap; the load cell's point is about
+        # the sphere's deepest, the whole overlap below the surface. About: the force acts
+        # at MuJoCo's point, so a force tilted by friction meets the sphere up to
+        # |dist| / 2 · tan(tilt) from it.
+        deepest = c.pos - 0.5 * c.dist * normal
+        assert np.linalg.norm(deepest - x[i]) < 1e-4, f"finger {i}: {deepest} vs {x[i]}"
+        assert abs(offs[i] + c.dist) < 1e-4, f"finger {i}: {offs[i]:.2e} m under, C {c.dist:.2e}"
+
+
+# ------------------------------------------------------------------ MJX against MuJoCo C
+
+
+def test_mjx_steps_as_mujoco_c():
+    """A short press on the box, the same setpoints in MJX and in `mujoco.mj_step` (the
+    object held in place in both): 40 steps closing the fingertips from 3 mm off the
+    sides to 1 mm inside, then 40 holding. Per step, the hand's joint angles agree to
+    TOL_Q and the load cells to TOL_F."""
+    mesh = trimesh.creation.box(extents=(BOX,) * 3)
+    model, mj = _physics_model(mesh)
+    phys = model.physics
+    side = np.array([1.0, -1.0])[:, None]
+    tips = lambda gap: np.c_[side * (BOX / 2 + scene.TIP_RADIUS + gap), np.zeros(2), np.zeros(2)]  # noqa: E731
+    q_off = scene.centre_ik(open_pose(), tips(0.003))
+    q_in = scene.centre_ik(q_off, tips(-0.001))
+    ramp = np.clip(np.arange(1, 81) / 40, 0, 1)[:, None]
+    ctrl = q_off + ramp * (q_in - q_off)  # (80, nq)
+    pose = Pose(rot=jnp.eye(3), pos=jnp.zeros(3), obj=jnp.int32(0))
+    d0 = physics.rest(phys, pose, jnp.asarray(q_off))
+
+    def run(d, c):
+        d = physics.step(phys, d.replace(ctrl=c), d0)
+        return d, (d.qpos[:8], d.sensordata)
+
+    _, (q_mjx, s_mjx) = jax.jit(lambda d, c: jax.lax.scan(run, d, c))(d0, jnp.asarray(ctrl))
+    d = mujoco.MjData(mj)
+    d.qpos[:8] = q_off
+    q_c, s_c = [], []
+    for c in ctrl:
+        d.ctrl[:] = c
+        d.qpos[8:], d.qvel[8:] = mj.qpos0[8:], 0.0
+        mujoco.mj_step(mj, d)
+        q_c.append(d.qpos[:8].copy())
+        s_c.append(d.sensordata.copy())
+    q_c, s_c = np.array(q_c), np.array(s_c)
+    assert np.linalg.norm(s_c[-1, :3]) > 0.5, "the reference never pressed"
+    np.testing.assert_allclose(np.asarray(q_mjx), q_c, atol=TOL_Q)
+    np.testing.assert_allclose(np.asarray(s_mjx), s_c, atol=TOL_F)
+
+
+# ------------------------------------------------------------------ the geometric twin
+
+
+@pytest.mark.slow
+def test_physics_trial_matches_its_geometric_twin():
+    """One trial on the sphere, convex-only and switching, in each sensing: the same
+    outcome (done) and a held grasp in physics."""
+    name = "sphere"
+    sc = build_scene(name)
+    model, _ = _physics_model(sc.mesh)
+    geometric = Model(hand=model.hand, objects=model.objects)
+    quat = Rotation.from_rotvec([0.03, 0.4, 0.02]).as_quat()[[3, 0, 1, 2]]
+    inputs = rollout.TrialInputs(
+        quat=jnp.asarray(np.tile(quat, (2, 1))),
+        pos=jnp.zeros((2, 3)),
+        step_size=jnp.full(2, 0.002),
+        controller=jnp.array([0, 1], jnp.int32),
+        seed=jnp.asarray(seed_words(np.arange(2))),
+        obj=jnp.zeros(2, jnp.int32),
+    )
+    params = PARAMS.replace(t_max=30.0)
+    geo = jax.jit(rollout.batch)(geometric, params, inputs)
+    phy = jax.jit(rollout.batch)(model, params, inputs)
+    assert geo.held is None
+    np.testing.assert_array_equal(np.asarray(phy.outcome), np.asarray(geo.outcome))
+    assert np.all(np.asarray(geo.outcome) == Outcome.DONE)
+    assert np.all(np.asarray(phy.held))

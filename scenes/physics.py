@@ -37,18 +37,22 @@ TORQUE_SENSORS = tuple(f"torque_{f}" for f in FINGERS)
 OBJECT_BODY = "object"
 
 TIMESTEP = 0.004
-"""s. Half of MuJoCo's default contact time constant (0.02 s) over 2.5: the soft
-contact stays stable, and a probe is a few hundred steps at most."""
+"""s. Long enough that a probe at 50 mm/s is under a hundred steps, short enough for
+contacts as stiff as `CONTACT_TIME` (MuJoCo keeps a contact stable down to a time
+constant of two steps) and for the servo (KP on the joints' inertia: ω dt = 0.28)."""
 KP = 5.0
-"""Servo stiffness (N m/rad). About 200 N/m at the fingertip (links ~0.1 m), so a
-unit press deflects the servo by a few millimetres of setpoint, not centimetres."""
+"""Servo stiffness (N m/rad): about 500 N/m at the fingertip (links ~0.1 m), so the
+unit press is a few millimetres of setpoint, not centimetres."""
 KV = 0.09
-"""Servo damping (N m s/rad): about critical for KP on the finger's joint inertia
-(armature 1e-3 kg m² plus the links'), so a probe settles without overshoot."""
+"""Servo damping (N m s/rad): with the joints' own 0.05, critical for KP on each joint's
+inertia (1.05e-3 kg m², mostly armature), 2 √(KP I) = 0.145. Measured
+(`bench/physics_servo.py`): a 0.2 rad jump of every setpoint is within 1% in 18 steps,
+overshooting by 0.6%."""
 CONTACT_TIME = 2 * TIMESTEP
 """s. The fingertips' contact time constant (solref), the stiffest MuJoCo keeps stable
-at this timestep: a unit press sinks 0.1 mm into the surface, against 0.4 mm at the
-default 0.02 s, and the press force comes to 0.91 of its aim instead of 0.65."""
+at this timestep. Measured (`bench/physics_servo.py`): the unit press pushes with
+0.92 N and sinks the tip 0.10 mm into the surface, against 0.68 N and 0.40 mm at
+MuJoCo's default 0.02 s."""
 SOLVER_ITERATIONS = 8
 """Newton iterations of the constraint solver: a few contacts need few."""
 

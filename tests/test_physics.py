@@ -263,3 +263,17 @@ def test_physics_trial_matches_its_geometric_twin():
     np.testing.assert_array_equal(np.asarray(phy.outcome), np.asarray(geo.outcome))
     assert np.all(np.asarray(geo.outcome) == Outcome.DONE)
     assert np.all(np.asarray(phy.held))
+
+
+@pytest.mark.slow
+def test_hold_tells_a_grasp_from_none():
+    """The box squeezed between the fingertips' first touches holds under every push;
+    with the hand open, the same pushes carry the free object away."""
+    model, _ = _physics_model(trimesh.creation.box(extents=(BOX,) * 3))
+    pose = Pose(rot=jnp.eye(3), pos=jnp.array([0.0, 0.002, 0.0]), obj=jnp.int32(0))
+    touch, _ = jax.jit(physics.first_touch)(model, PARAMS, pose)
+    assert np.all(touch.ok)
+    hold = jax.jit(physics.hold)
+    assert bool(hold(model, PARAMS, pose, touch.at))
+    opened = touch.at._replace(q=jnp.asarray(open_pose()))
+    assert not bool(hold(model, PARAMS, pose, opened))

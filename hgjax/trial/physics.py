@@ -46,10 +46,13 @@ TOUCH_FORCE = 0.05
 """N. A guarded move stops when its load cell reads more than this: a twentieth of the
 press, well above the sensor's reading in free motion (the tip's own inertia, ~1e-4 N)."""
 PRESS_FORCE = 1.0
-"""N. The unit force of the law, as the servo's static push along the sensed normal."""
+"""N. The unit force of the law, as the servo's static push along the sensed normal
+(Jᵀ F / KP of setpoint); the contact's own give leaves 0.92 N of it (`scenes.physics.
+CONTACT_TIME`)."""
 SETTLE_STEPS = 40
-"""Steps a finger presses before its wrench is read (0.16 s): the servo settles to
-within 1e-3 of its press force (`bench/physics_servo.py`)."""
+"""Steps a finger presses before its wrench is read (0.16 s). From rest on the surface
+the press is within 1e-3 of its final force in 21 steps (`bench/physics_servo.py`); a
+guarded move arrives moving, so twice that."""
 HOLD_FORCE = 0.5
 """N on the released object, along each of ±x, ±y, ±z in turn, for the hold test: half
 the unit squeeze, so friction (μ = 1) between two fingers could bear it four times."""
@@ -157,7 +160,6 @@ def contact_from_wrench(force, torque, centre, radius):
     return centre - radius * n, n, tau[..., 0]
 
 
-
 def _load(phys: Physics, d: mjx.Data):
     """Force on each fingertip from the object and its moment about the centre, world
     frame (k, 3) each: the load cell reads the wrench the distal link passes to the tip,
@@ -215,15 +217,19 @@ def rest(phys: Physics, pose: Pose, q) -> mjx.Data:
     return mjx.kinematics(m, d.replace(qpos=qpos, ctrl=q.astype(d.ctrl.dtype)))
 
 
-def step(phys: Physics, d: mjx.Data, held: mjx.Data) -> mjx.Data:
-    """One `mjx.step` of d with the object first put back where `held` has it, at rest:
-    how the search holds the object in place."""
+def _in_place(phys: Physics, d: mjx.Data, held: mjx.Data) -> mjx.Data:
+    """d with the object put back where `held` has it, at rest."""
     obj = jax.lax.dynamic_slice(held.qpos, (phys.object_qpos,), (7,))
-    d = d.replace(
+    return d.replace(
         qpos=jax.lax.dynamic_update_slice(d.qpos, obj, (phys.object_qpos,)),
         qvel=jax.lax.dynamic_update_slice(d.qvel, jnp.zeros(6, d.qvel.dtype), (phys.object_dof,)),
     )
-    return mjx.step(phys.model, d)
+
+
+def step(phys: Physics, d: mjx.Data, held: mjx.Data) -> mjx.Data:
+    """One `mjx.step` of d with the object first put back where `held` has it, at rest:
+    how the search holds the object in place."""
+    return mjx.step(phys.model, _in_place(phys, d, held))
 
 
 def _press(phys: Physics, d: mjx.Data, direction, force):
@@ -400,13 +406,13 @@ def hold(model, params: ControllerParams, pose: Pose, at: Contact) -> jnp.ndarra
         return step(phys, d, d0), None
 
     d, _ = jax.lax.scan(settle, d0, None, length=SETTLE_STEPS)
-    start = d.xpos[phys.object_body]
+    d = _in_place(phys, d, d0)  # let go of it where it was held, at rest
     pushes = jnp.concatenate([jnp.eye(3), -jnp.eye(3)]) * HOLD_FORCE
 
     def pushed(push):
         wrench = jnp.zeros_like(d.xfrc_applied[0]).at[:3].set(push)
         load = d.replace(xfrc_applied=d.xfrc_applied.at[phys.object_body].set(wrench))
         free, _ = jax.lax.scan(lambda d, _: (mjx.step(phys.model, d), None), load, None, HOLD_STEPS)
-        return jnp.linalg.norm(free.xpos[phys.object_body] - start)
+        return jnp.linalg.norm(free.xpos[phys.object_body] - pose.pos)
 
     return jnp.all(jax.vmap(pushed)(pushes) < HOLD_TOLERANCE)

@@ -50,6 +50,11 @@ def _inputs(quat, steps, switching, obj, seeds=None):
     )
 
 
+def _present(result: rollout.Result) -> list[str]:
+    """The fields a result has: `held` is None outside physics sensing."""
+    return [name for name in rollout.Result._fields if getattr(result, name) is not None]
+
+
 @pytest.fixture(scope="module")
 def model():
     """All four study objects in one stack, as the runner gives them to the rollout."""
@@ -106,7 +111,7 @@ def test_a_batch_of_mixed_objects_gives_each_trial_its_result_alone(model):
             PARAMS,
             _inputs(quat[rows], np.take(steps, rows), np.take(switching, rows), 0, rows),
         )
-        for name in rollout.Result._fields:
+        for name in _present(alone):
             np.testing.assert_allclose(
                 getattr(mixed, name)[rows],
                 getattr(alone, name),
@@ -134,7 +139,7 @@ def test_lane_pool_gives_every_trial_the_result_of_one_batch(model):
     # All 7, then the first 4 alone (the rest padding a chunk, never run: zero rows).
     for count in (n, 4):
         pooled = jax.tree.map(np.asarray, pooled_fn(model, params, inputs, count))
-        for name in rollout.Result._fields:
+        for name in _present(pooled):
             np.testing.assert_array_equal(getattr(pooled, name)[count:], 0, err_msg=name)
         for name in ("outcome", "n_probes", "recoveries"):
             np.testing.assert_array_equal(

@@ -24,6 +24,7 @@ from hgjax.host.sweep import (
     plan,
 )
 from hgjax.trial.params import ControllerParams
+from scenes.decompose import Coacd
 
 SWEEPS = Path(__file__).resolve().parent.parent / "sweeps"
 QUICK = SWEEPS / "quick.toml"
@@ -226,6 +227,66 @@ def test_an_experiment_overrides_controller_and_sensing():
 def test_experiment_overrides_are_checked(table, message):
     with pytest.raises(UserError, match=message):
         _parse(f'[[experiment]]\nid = "a"\nobjects = ["cube"]\n{table}\n')
+
+
+def test_sensing_mode_is_geometric_by_default_and_set_per_sweep_or_experiment():
+    geometric = _parse(MINIMAL).experiments[0]
+    assert (geometric.sensing, geometric.coacd_threshold, geometric.coacd()) == (
+        "geometric", None, None)  # fmt: skip
+    sweep = _parse(
+        'sensing = "physics"\n'
+        '[[experiment]]\nid = "a"\nobjects = ["cube"]\n'
+        '[[experiment]]\nid = "b"\nobjects = ["cube"]\nsensing = "geometric"\n'
+        '[[experiment]]\nid = "c"\nobjects = ["cube"]\n'
+        "sensing = {noise_deg = 2, coacd_threshold = 0.1}\n"
+    )
+    a, b, c = sweep.experiments
+    assert sweep.sensing == "physics"
+    assert (a.sensing, a.coacd_threshold, a.noise_rad) == ("physics", Coacd().threshold, 0.0)
+    assert (b.sensing, b.coacd_threshold) == ("geometric", None)
+    assert (c.sensing, c.coacd()) == ("physics", Coacd(threshold=0.1))
+    assert c.params().noise_rad == pytest.approx(math.radians(2))
+
+
+def test_a_sensing_table_inherits_and_a_geometric_experiment_drops_the_threshold():
+    sweep = _parse(
+        '[sensing]\nmode = "physics"\nnoise_deg = 1\ncoacd_threshold = 0.2\n'
+        '[[experiment]]\nid = "a"\nobjects = ["cube"]\nsensing = {noise_deg = 3}\n'
+        '[[experiment]]\nid = "b"\nobjects = ["cube"]\nsensing = {mode = "geometric"}\n'
+    )
+    a, b = sweep.experiments
+    assert (a.sensing, a.coacd_threshold) == ("physics", 0.2)
+    assert a.noise_rad == pytest.approx(math.radians(3))
+    assert (b.sensing, b.coacd_threshold) == ("geometric", None)
+    assert b.noise_rad == pytest.approx(math.radians(1))
+
+
+def test_geometric_sweeps_expand_as_before():
+    """Sensing is no part of a trial's identity: the quick sweep's rows are unchanged by
+    a sensing table that names the default."""
+    text = QUICK.read_text().replace("[sensing]\n", '[sensing]\nmode = "geometric"\n')
+    pd.testing.assert_frame_equal(expand(load_sweep(QUICK)), expand(_parse(text)))
+
+
+@pytest.mark.parametrize(
+    "sensing, message",
+    [
+        ('sensing = "phisics"', "mode must be one of 'geometric', 'physics' (did you mean 'physics'?)"),
+        ("sensing = 3", "sensing must be a mode ('geometric' or 'physics') or a table, got 3"),
+        ("sensing = {mode = 1}", "mode must be one of 'geometric', 'physics', got 1"),
+        ("sensing = {coacd_threshold = 0.1}", "coacd_threshold applies only to mode = 'physics'"),
+        ('sensing = {mode = "physics", coacd_threshold = 0}', "coacd_threshold must be a number in (0, 1]"),
+        ('sensing = {mode = "physics", coacd_threshold = true}', "coacd_threshold must be a number"),
+        ('sensing = {mode = "physics", pieces = 8}', "unknown key 'pieces'"),
+    ],
+)  # fmt: skip
+def test_bad_sensing_is_one_line(sensing, message):
+    for text in (f'[[experiment]]\nid = "a"\nobjects = ["cube"]\n{sensing}\n',
+                 sensing.replace("sensing = {", "[sensing]\n").replace(", ", "\n").rstrip("}")
+                 + "\n" + MINIMAL if "{" in sensing else f"{sensing}\n{MINIMAL}"):  # fmt: skip
+        with pytest.raises(UserError) as info:
+            _parse(text)
+        assert message in str(info.value) and "\n" not in str(info.value)
 
 
 def test_object_variants_are_built_in_objects():

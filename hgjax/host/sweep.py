@@ -18,8 +18,10 @@ A sweep is a TOML file (full reference with examples: `sweeps/README.md`)::
     [controller]                  # overrides of ControllerParams numbers (not step_size, noise_rad)
     tau_f = 0.1
 
-    [sensing]
+    [sensing]                     # or the mode alone: sensing = "physics"
+    mode = "geometric"            # "geometric" (ray casts on the true mesh) or "physics" (MJX)
     noise_deg = 0.0               # std of the angular noise on sensed normals, >= 0
+    coacd_threshold = 0.05        # mode = "physics" only: the object's convex pieces
 
     [run]
     chunk_size = 4096             # trials per batched chunk, integer >= 1 (default: by device)
@@ -29,6 +31,7 @@ A sweep is a TOML file (full reference with examples: `sweeps/README.md`)::
     id = "concave_cube"           # required, unique, [a-z0-9_]+
     objects = ["concave_cube"]    # required: built-in names or mesh paths (relative to this file)
     orientations_deg = [0, 45]    # any [defaults] key may be overridden here
+    sensing = {mode = "physics", noise_deg = 2}  # or sensing = "physics"; inherits [sensing]
 
 Rules. Every key is known: an unknown key or section is refused with a did-you-mean. Numbers
 are finite; booleans are not integers; factor lists are non-empty and free of duplicates,
@@ -41,8 +44,9 @@ named `module:attribute`: it is imported here, with the sweep file's folder on t
 path, and must be a `hgjax.Controller` that runs (`hgjax.host.controllers`).
 `orientations_deg`/`perturb_deg` do not apply to a random pose and `position_sd_mm`
 applies only to one: written in an [[experiment]] where they do not apply, they are
-refused; inherited from [defaults], they are dropped. Every refusal is a
-`UserError` of one line naming the file and the field.
+refused; inherited from [defaults], they are dropped. So is `coacd_threshold`, which
+applies only to physics sensing. Every refusal is a `UserError` of one line naming the
+file and the field.
 
 Cells and trials. An experiment's cells are objects × scales × controllers × step sizes ×
 orientations (one when there is no orientation factor), each run `trials` times. `expand`
@@ -79,9 +83,13 @@ from hgjax.errors import UserError
 from hgjax.host import controllers as laws
 from hgjax.names import CONTROLLERS
 from hgjax.trial.params import FIELDS, RECOVERY_FACTORS, ControllerParams
+from scenes.decompose import Coacd
 from scenes.objects import OBJECT_NAMES, canonical_spec, object_label, parse_builtin
 
 POSES = ("orientation", "random")
+SENSING = ("geometric", "physics")
+"""How a touch is found (SPEC §3): a ray cast against the true mesh, or MJX dynamics on
+the object's convex pieces with the contact read from the fingertips' load cells."""
 MAX_ORIENTATIONS = 10_000
 """Most orientation values one range may produce (guards against step = 1e-9)."""
 
@@ -138,6 +146,15 @@ class Experiment:
     """`ControllerParams` overrides: the sweep's [controller], then this experiment's."""
     noise_rad: float = 0.0
     """Sensing noise: this experiment's `sensing.noise_deg`, else the sweep's."""
+    sensing: str = "geometric"
+    """One of `SENSING`: this experiment's `sensing.mode`, else the sweep's."""
+    coacd_threshold: float | None = None
+    """Physics sensing: the CoACD threshold of the objects' convex pieces
+    (`scenes.decompose.Coacd`); None for geometric sensing."""
+
+    def coacd(self) -> Coacd | None:
+        """The decomposition parameters of physics sensing (None: geometric)."""
+        return None if self.coacd_threshold is None else Coacd(threshold=self.coacd_threshold)
 
     def params(self) -> ControllerParams:
         """The experiment's controller parameters; step size and controller come per trial."""
@@ -156,6 +173,8 @@ class Sweep:
     controller: dict[str, float]
     """Overrides of `ControllerParams` numeric fields from [controller]."""
     noise_rad: float
+    sensing: str
+    """[sensing] mode: each experiment's unless it says otherwise."""
     chunk_size: int | None
     """Trials per batch; None: the default for the device (`program.default_chunk`)."""
     record: int
@@ -202,8 +221,8 @@ def parse_sweep(text: str, source: str = "<sweep>", base_dir: str | Path = Path(
     defaults_table = _table(doc, "defaults", source)
     defaults.update(_check_factors(defaults_table, f"{source}: [defaults]", base_dir))
     controller = _check_controller(_table(doc, "controller", source), f"{source}: [controller]")
-    noise_rad = _check_sensing(_table(doc, "sensing", source), f"{source}: [sensing]", 0.0)
-    defaults.update(controller=controller, noise_rad=noise_rad)
+    sensing = _check_sensing(doc.get("sensing", {}), f"{source}: [sensing]", _SENSING_DEFAULT)
+    defaults.update(controller=controller, **sensing)
     run = _table(doc, "run", source)
     _check_keys(run, ("chunk_size", "record"), f"{source}: [run]")
     return Sweep(
@@ -212,7 +231,8 @@ def parse_sweep(text: str, source: str = "<sweep>", base_dir: str | Path = Path(
         path=None,
         experiments=_check_experiments(doc.get("experiment", _MISSING), defaults, source, base_dir),
         controller=controller,
-        noise_rad=noise_rad,
+        noise_rad=sensing["noise_rad"],
+        sensing=sensing["sensing"],
         chunk_size=(
             _check_int(run["chunk_size"], f"{source}: [run]", "chunk_size", 1)
             if "chunk_size" in run
@@ -494,12 +514,44 @@ def _check_controller(table: dict, where: str) -> dict[str, float]:
     return out
 
 
-def _check_sensing(table: dict, where: str, default: float) -> float:
-    """[sensing] (or an experiment's `sensing`) as the noise in radians."""
-    _check_keys(table, ("noise_deg",), where)
-    if "noise_deg" not in table:
-        return default
-    return math.radians(_check_number(table["noise_deg"], where, "noise_deg"))
+_SENSING_DEFAULT = {"sensing": "geometric", "noise_rad": 0.0, "coacd_threshold": None}
+
+
+def _check_sensing(value: Any, where: str, inherited: dict) -> dict:
+    """[sensing] (or an experiment's `sensing`): a mode alone ("physics") or a table of
+    `mode`, `noise_deg` and, for physics, `coacd_threshold`; unset keys inherited. As the
+    `Experiment` fields `sensing`, `noise_rad`, `coacd_threshold`."""
+    table = {"mode": value} if isinstance(value, str) else value
+    if not isinstance(table, dict):
+        _fail(
+            where,
+            "sensing",
+            "must be a mode (" + " or ".join(map(repr, SENSING)) + ") or a table",
+            value,
+        )
+    _check_keys(table, ("mode", "noise_deg", "coacd_threshold"), where)
+    out = dict(inherited)
+    if "mode" in table:
+        mode = table["mode"]
+        if mode not in SENSING:
+            hint = _suggest(mode, SENSING) if isinstance(mode, str) else ""
+            _fail(where, "mode", f"must be one of {', '.join(map(repr, SENSING))}{hint}", mode)
+        out["sensing"] = mode
+    if "noise_deg" in table:
+        out["noise_rad"] = math.radians(_check_number(table["noise_deg"], where, "noise_deg"))
+    if out["sensing"] == "geometric":
+        if "coacd_threshold" in table:
+            _fail(where, "coacd_threshold", "applies only to mode = 'physics'")
+        out["coacd_threshold"] = None
+        return out
+    if "coacd_threshold" in table:
+        th = table["coacd_threshold"]
+        if not (_is_number(th) and 0 < th <= 1):
+            _fail(where, "coacd_threshold", "must be a number in (0, 1]", th)
+        out["coacd_threshold"] = float(th)
+    elif out["coacd_threshold"] is None:
+        out["coacd_threshold"] = Coacd().threshold
+    return out
 
 
 def _check_experiments(value: Any, defaults: dict, source: str, base_dir: Path):
@@ -532,9 +584,8 @@ def _check_experiment(table: dict, index: int, defaults: dict, source: str, base
     fields = {**defaults, **explicit}
     own = _check_controller(_table(table, "controller", where), f"{where}: controller")
     fields["controller"] = tuple({**defaults["controller"], **own}.items())
-    fields["noise_rad"] = _check_sensing(
-        _table(table, "sensing", where), f"{where}: sensing", defaults["noise_rad"]
-    )
+    inherited = {k: defaults[k] for k in _SENSING_DEFAULT}
+    fields.update(_check_sensing(table.get("sensing", {}), f"{where}: sensing", inherited))
     if fields["pose"] == "random":
         for key, off in (("orientations_deg", ()), ("perturb_deg", 0.0)):
             if explicit.get(key, off) != off:

@@ -1,111 +1,202 @@
-"""How far a CoACD convex decomposition is from the true mesh, where a fingertip touches.
+"""How far a CoACD convex decomposition is from the true mesh where a fingertip touches,
+and what its pieces cost each MJX step: the measurement behind `scenes.decompose.Coacd`.
 
 Physics sensing (MJX dynamics) must collide the object as convex pieces: MJX collides a
-mesh as its convex hull. This measures, per object and per CoACD concavity threshold:
-the pieces, the time to decompose, the surface error (distance from the true surface to
-the union of the pieces, sampled), and the contact-normal error of a touch: rays aimed
-at true surface points along their true inward normal, from 5 mm outside, against the
-union of the pieces (the first hit), the angle between the piece's face normal and the
-true one. Errors are reported over all samples and over the concave samples alone.
+mesh as its convex hull. This measures, per object and per CoACD concavity threshold
+(the other parameters `Coacd`'s defaults; pieces through `scenes.decompose.pieces`, so
+its disk cache and shipped files serve a rerun):
 
-Usage: python bench/decomposition.py [OBJECT ...]  (default: concave_cube capped_cylinder)
+* the pieces, and the time to decompose (blank when they came from the cache);
+* the surface error: rays aimed at true surface points along their true inward normal,
+  from 5 mm outside, against the union of the pieces; the distance from the first hit to
+  the true point;
+* the ray's normal error: the angle between the hit piece's face normal and the true one
+  (a sharp probe's worst case);
+* the rounded fingertip's normal error: a sphere of the tip's radius (6.5 mm) moved along
+  the true inward normal onto the union of the pieces (MuJoCo C's collision distances,
+  iterated) until it overlaps by `PRESS`, then the penetration-weighted mean of MuJoCo's
+  contact normals, which is the direction of a frictionless tip's net contact force
+  under a linear contact spring; against the true normal;
+* the cost per step: MJX steps of that sphere, on three slide joints and falling onto the
+  object under gravity, its collisions against every piece (`max_contact_points` 8, as
+  in physics sensing), `BATCH` of them vmapped, `STEPS` steps in a scan, timed after the
+  compile.
 
-Measured on the 2-core CPU (CoACD 1.0.14, 3,000 samples; "concave" = the samples whose
-discrete mean curvature at 3 mm is negative):
+Errors are over all samples and over the concave samples alone (mean / 95th percentile).
+Usage: python bench/decomposition.py [OBJECT ...]  (default: sphere cube concave_cube
+capped_cylinder); thresholds `THRESHOLDS`, convex objects one piece (their hull).
 
-| object | threshold | pieces | time (s) | surface error (mm) | normal error (°): all; concave |
-|---|---|---|---|---|---|
-| concave_cube | 0.2 | 12 | 7.5 | 2.87 / 4.99 | 21.5 / 47.7; 25.4 / 126.9 |
-| concave_cube | 0.1 | 54 | 23.9 | 0.85 / 2.22 | 9.3 / 20.7; 10.6 / 18.7 |
-| concave_cube | 0.05 | 105 | 33.9 | 0.45 / 1.10 | 6.4 / 13.2; 7.5 / 13.4 |
-| concave_cube | 0.03 | 179 | 66.1 | 0.27 / 0.62 | 5.0 / 10.0; 6.1 / 10.1 |
-| capped_cylinder | 0.2 | 1 | 0.3 | 2.08 / 4.10 | 7.8 / 27.2; 58.7 / 175.7 |
-| capped_cylinder | 0.1 | 5 | 28.3 | 0.52 / 1.95 | 2.6 / 14.4; 10.6 / 24.2 |
-| capped_cylinder | 0.05 | 12 | 52.5 | 0.41 / 0.97 | 1.9 / 8.7; 6.3 / 11.7 |
-| capped_cylinder | 0.03 | 16 | 76.7 | 0.38 / 0.80 | 1.6 / 7.0; 5.2 / 8.4 |
-
-Errors are mean / 95th percentile. The done test's |f_n| < 0.1 allows about 6° of
-misalignment; only the finest pieces bring the concave regions' normal error near that,
-and a ray against a piece is the worst case (a rounded fingertip touching an edge
-between pieces gets a blend of their normals).
+Measured on the 2-core CPU shared with other jobs (CoACD 1.0.14, preprocess "on",
+3,000 samples, 1,000 for the tip; "concave" = the samples whose discrete mean curvature
+at 3 mm is negative; MJX steps/s at batch 64, compile apart): see `TABLE` below, copied
+from the run; the README's "Physics sensing" gives the choice.
 """
 
 import sys
 import time
 
-import coacd
+import jax
+import jax.numpy as jnp
+import mujoco
 import numpy as np
 import trimesh
+from mujoco import mjx
 
+from scenes import decompose
 from scenes.objects import load_object
 
 THRESHOLDS = (0.2, 0.1, 0.05, 0.03)
 SAMPLES = 3000
-PREPROCESS = {"capped_cylinder": "on"}
-"""CoACD's manifold preprocessing per object (default "auto": check the mesh, remesh only
-if needed). "on" always remeshes first: CoACD 1.0.14 aborts ("unexpected code path") on
-the capped cylinder's zero-area slivers otherwise."""
+TIP_SAMPLES = 1000
+TIP_RADIUS = 0.0065
+"""The fingertip's radius (scenes/hand.xml: the distal capsule's)."""
+PRESS = 0.0005
+"""How far the tip overlaps the pieces when its normal is read, m."""
+BATCH, STEPS = 64, 20
+
+TABLE = """
+"""
 
 
-def decompose(mesh, threshold, preprocess="auto"):
-    parts = coacd.run_coacd(
-        coacd.Mesh(mesh.vertices, mesh.faces),
-        threshold=threshold,
-        max_convex_hull=-1,
-        seed=0,
-        preprocess_mode=preprocess,
-    )
-    return [trimesh.Trimesh(v, f) for v, f in parts]
-
-
-def concave_samples(mesh, points, faces):
+def concave_samples(mesh, points):
     """A sample is concave where its face is on a cavity: the mean curvature sign from
     trimesh's discrete measure at a 3 mm radius is negative."""
     curv = trimesh.curvature.discrete_mean_curvature_measure(mesh, points, 0.003)
     return curv < -1e-7
 
 
+def tip_model(parts, margin=0.0, max_contact_points=8) -> mujoco.MjModel:
+    """A sphere of the tip's radius on three slide joints above the pieces (static mesh
+    geoms of the world body), colliding with the pieces only."""
+    spec = mujoco.MjSpec()
+    spec.option.gravity = [0.0, 0.0, -9.81]
+    spec.add_numeric(name="max_contact_points", data=[max_contact_points])
+    top = max(p[:, 2].max() for p in parts)
+    for i, v in enumerate(parts):
+        spec.add_mesh(name=f"piece{i}", uservert=v.ravel().tolist())
+        spec.worldbody.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"piece{i}", contype=0, conaffinity=1
+        )
+    tip = spec.worldbody.add_body(name="tip", pos=[0.0, 0.0, top + TIP_RADIUS + 0.001])
+    for axis in np.eye(3):
+        tip.add_joint(type=mujoco.mjtJoint.mjJNT_SLIDE, axis=axis.tolist(), damping=0.5)
+    tip.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        size=[TIP_RADIUS, 0, 0],
+        mass=0.01,
+        contype=1,
+        conaffinity=0,
+        condim=1,
+        margin=margin,
+    )
+    return spec.compile()
+
+
+def tip_normals(parts, points, normals):
+    """The normal a rounded tip pressed on the pieces senses at each true surface point
+    (NaN where it found no piece): see the module docstring."""
+    m = tip_model(parts, margin=0.01)
+    d = mujoco.MjData(m)
+    base, tip = m.body_pos[1], m.ngeom - 1
+    sensed = np.full_like(normals, np.nan)
+    for k, (p, n) in enumerate(zip(points, normals, strict=True)):
+        centre = p + (TIP_RADIUS + 0.004) * n
+        for _ in range(6):
+            d.qpos[:] = centre - base
+            mujoco.mj_forward(m, d)
+            if d.ncon == 0:
+                break
+            gap = d.contact.dist[: d.ncon].min()
+            if abs(gap + PRESS) < 1e-5:
+                break
+            centre = centre - (gap + PRESS) * n
+        if d.ncon == 0:
+            continue
+        c = d.contact[: d.ncon]
+        # frame[0] points from geom1 to geom2: outward where the tip is geom2.
+        w = np.maximum(-c.dist, 0.0) * np.where(c.geom[:, 1] == tip, 1.0, -1.0)
+        f = (w[:, None] * c.frame[:, :3]).sum(axis=0)
+        sensed[k] = f / max(np.linalg.norm(f), 1e-12)
+    return sensed
+
+
+def step_rate(parts) -> tuple[float, float]:
+    """(compile s, MJX steps/s) of `BATCH` tips falling onto the pieces, `STEPS` steps."""
+    m = tip_model(parts)
+    mx = mjx.put_model(m)
+
+    def run(qpos):
+        d = mjx.make_data(mx).replace(qpos=qpos)
+        d = jax.lax.scan(lambda d, _: (mjx.step(mx, d), None), d, None, length=STEPS)[0]
+        return d.qpos
+
+    qpos = jnp.asarray(np.random.default_rng(0).uniform(-0.01, 0.01, (BATCH, 3)), jnp.float32)
+    qpos = qpos.at[:, 2].set(0.0)
+    t0 = time.perf_counter()
+    fn = jax.jit(jax.vmap(run)).lower(qpos).compile()
+    compile_s = time.perf_counter() - t0
+    jax.block_until_ready(fn(qpos))
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(qpos))
+    return compile_s, BATCH * STEPS / (time.perf_counter() - t0)
+
+
+def first_hits(union, origins, directions):
+    """Distance and face of the first hit of each ray on `union` (inf, -1: a miss)."""
+    loc, ray, tri = union.ray.intersects_location(origins, directions, multiple_hits=True)
+    dist = np.full(len(origins), np.inf)
+    face = np.full(len(origins), -1)
+    d = np.einsum("ij,ij->i", loc - origins[ray], directions[ray])
+    order = np.lexsort((d, ray))
+    first = np.r_[True, ray[order][1:] != ray[order][:-1]]
+    r, k = ray[order][first], order[first]
+    dist[r], face[r] = d[k], tri[k]
+    return dist, face
+
+
+def angles(a, b):
+    return np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", a, b), -1, 1)))
+
+
+def pct(a):
+    a = a[np.isfinite(a)]
+    return f"{a.mean():.2f} / {np.percentile(a, 95):.2f}" if len(a) else "–"
+
+
 def main(names):
-    coacd.set_log_level("error")
-    head = ["object", "threshold", "pieces", "time (s)", "surface error mean / p95 (mm)",
-            "normal error mean / p95 (°): all; concave", "concave samples"]  # fmt: skip
+    head = ["object", "threshold", "pieces", "CoACD (s)", "surface error (mm)",
+            "ray normal error (°): all; concave", "tip normal error (°): all; concave",
+            "MJX compile (s)", "MJX steps/s", "concave samples"]  # fmt: skip
     print("| " + " | ".join(head) + " |")
-    print("|---|---|---|---|---|---|---|")
+    print("|" + "---|" * len(head))
     for name in names:
         mesh = load_object(name)
         points, faces = trimesh.sample.sample_surface(mesh, SAMPLES, seed=0)
         normals = mesh.face_normals[faces]
-        concave = concave_samples(mesh, points, faces)
-        for th in THRESHOLDS:
+        concave = concave_samples(mesh, points)
+        convex = mesh.is_convex
+        for th in (None,) if convex else THRESHOLDS:
+            params = decompose.Coacd() if convex else decompose.Coacd(threshold=th)
             t0 = time.perf_counter()
-            parts = decompose(mesh, th, PREPROCESS.get(name, "auto"))
+            parts = decompose.pieces(mesh, params)
             dt = time.perf_counter() - t0
-            union = trimesh.util.concatenate(parts)
-            origins = points + 0.005 * normals
-            loc, ray, tri = union.ray.intersects_location(origins, -normals, multiple_hits=True)
-            # First hit per ray: the nearest location along it.
-            dist = np.full(len(points), np.inf)
-            face = np.full(len(points), -1)
-            d = np.einsum("ij,ij->i", loc - origins[ray], -normals[ray])
-            order = np.lexsort((d, ray))
-            first = np.r_[True, ray[order][1:] != ray[order][:-1]]
-            r, k = ray[order][first], order[first]
-            dist[r], face[r] = d[k], tri[k]
+            union = trimesh.util.concatenate([trimesh.convex.convex_hull(p) for p in parts])
+            dist, face = first_hits(union, points + 0.005 * normals, -normals)
             hit = face >= 0
-            surf_err = np.abs(dist[hit] - 0.005) * 1000
-            cos = np.einsum("ij,ij->i", union.face_normals[face[hit]], normals[hit])
-            ang = np.degrees(np.arccos(np.clip(cos, -1, 1)))
-            cc = concave[hit]
-
-            def pct(a):
-                return f"{a.mean():.2f} / {np.percentile(a, 95):.2f}"
-
+            surf = np.abs(dist[hit] - 0.005) * 1000
+            ray = angles(union.face_normals[face[hit]], normals[hit])
+            tip = angles(tip_normals(parts, points[:TIP_SAMPLES], normals[:TIP_SAMPLES]),
+                         normals[:TIP_SAMPLES])  # fmt: skip
+            compile_s, rate = step_rate(parts)
+            cc, tc = concave[hit], concave[:TIP_SAMPLES]
             print(
-                f"| {name} | {th} | {len(parts)} | {dt:.1f} | {pct(surf_err)} | "
-                f"{pct(ang)}; {pct(ang[cc])} | {cc.mean():.0%} |",
+                f"| {name} | {'hull' if convex else th} | {len(parts)} | "
+                f"{'cached' if dt < 1 else f'{dt:.0f}'} | {pct(surf)} | "
+                f"{pct(ray)}; {pct(ray[cc])} | {pct(tip)}; {pct(tip[tc])} | "
+                f"{compile_s:.1f} | {rate:,.0f} | {concave.mean():.0%} |",
                 flush=True,
             )
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:] or ["concave_cube", "capped_cylinder"])
+    main(sys.argv[1:] or ["sphere", "cube", "concave_cube", "capped_cylinder"])

@@ -285,6 +285,13 @@ def cast_rate(r: Row) -> str:
 
 
 def main(args) -> int:
+    if args.physics:
+        from hgjax import bench_physics
+
+        paths = bench_physics.main(args.trials or (8 if args.quick else 256))
+        if args.json:
+            Path(args.json).write_text(json.dumps({"physics": paths}, indent=2))
+        return 0
     n_all = args.trials or (64 if args.quick else 2800)
     rows = concave_cube_trials(n_all)
     n_ref = min(n_all, 24 if args.quick else 200)

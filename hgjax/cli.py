@@ -268,6 +268,12 @@ def parser() -> argparse.ArgumentParser:
         "--scaling", action="store_true", help="also trials/s against batch size and triangles"
     )
     b.add_argument("--json", help="also write the results to this JSON file")
+    b.add_argument(
+        "--physics",
+        action="store_true",
+        help="instead: physics-sensing trials in hgjax against MuJoCo C's multithreaded "
+        "rollout of the same model (--trials of them; default 8 with --quick, else 256)",
+    )
     b.set_defaults(func=cmd_bench)
     return p
 

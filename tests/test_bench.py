@@ -18,7 +18,7 @@ def test_the_bench_runs_every_cpu_path_on_the_same_trials(tmp_path, capsys):
     references have no compile; the serial code on every core is the serial code, and
     hgjax's two CPU programs (one batch, the lane pool) end each trial alike."""
     out = tmp_path / "bench.json"
-    args = argparse.Namespace(quick=False, trials=2, scaling=False, json=str(out))
+    args = argparse.Namespace(quick=False, trials=2, scaling=False, json=str(out), physics=False)
     assert bench.main(args) == 0
     paths = json.loads(out.read_text())["paths"]
     names = [p["path"] for p in paths]
@@ -108,7 +108,7 @@ def test_the_gpu_rows_run_the_pool_with_each_cast_side_by_side(monkeypatch, caps
     monkeypatch.setattr(bench, "run_hgjax", fake_run)
     listed = {"cpu": [cpu], None: [cpu, gpu]}
     monkeypatch.setattr(bench.jax, "devices", lambda kind=None: listed[kind])
-    args = argparse.Namespace(quick=False, trials=4, scaling=False, json=None)
+    args = argparse.Namespace(quick=False, trials=4, scaling=False, json=None, physics=False)
     assert bench.main(args) == 0
     lanes = bench.pool_lanes(gpu, 4)
     assert lanes == 1  # 4 trials: the pool's width, where the runner would step one batch

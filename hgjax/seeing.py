@@ -149,7 +149,9 @@ def write_typical(run_dir, workers=None, sweep=None) -> list[Path]:
     `RUN_DIR/trials/`; the figures are drawn in `workers` where given. `sweep`: the
     run's, as loaded (default: read from the run). Returns the pictures written."""
     run = records.load_run(run_dir, sweep)
-    chosen = pictures.picks(run.trials)
+    # A replay is geometric sensing: physics trials get no pictures yet.
+    geometric = [e.id for e in run.sweep.experiments if e.sensing == "geometric"]
+    chosen = pictures.picks(run.trials[run.trials["experiment"].isin(geometric)])
     replays = replay(run, [p["trial_id"] for p in chosen])
     folder = run.path / pictures.PICTURES
     folder.mkdir(exist_ok=True)

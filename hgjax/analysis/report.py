@@ -282,6 +282,7 @@ def _experiment_section(
     out += _step_table(g)
     if len(st["orientations"]) > 1:
         out += _orientation_tables(g)
+    out += _held_table(g)
     out += ["### Tests", ""] + _tests(st)
     out += ["### Failures", ""] + _failures(st["failures"])
     if figs:
@@ -290,6 +291,23 @@ def _experiment_section(
             f"![{exp}: {f.removeprefix(figure_stem(exp) + '_')[:-4]}]({f})" + "\n" for f in figs
         ]
     return out
+
+
+def _held_table(g: pd.DataFrame) -> list[str]:
+    """Physics sensing's hold test (`held`, absent or NaN for geometric trials): of each
+    controller's done grasps, how many held the released object against every push."""
+    if "held" not in g or g["held"].isna().all():
+        return []
+    rows = []
+    for c, h in g[g["success"]].groupby("controller", sort=False)["held"]:
+        held = int(h.astype(bool).sum())
+        rows.append([controller_label(c), str(len(h)), str(held), _pct(held / len(h))])
+    note = (
+        "Done grasps that held the released object against a push along each of ±x, ±y, ±z "
+        "(physics sensing, `hgjax.trial.physics.hold`)."
+    )
+    lines = ["### Held", "", note, ""]
+    return lines + _table(["controller", "done", "held", "held rate"], rows)
 
 
 def findings(st: dict[str, Any]) -> list[str]:

@@ -58,7 +58,8 @@ def trial_inputs(
 
 
 def result_columns(res: rollout.Result, n: int) -> dict[str, np.ndarray]:
-    """The first n trials of a batched `Result` as trials.parquet columns."""
+    """The first n trials of a batched `Result` as trials.parquet columns; `held` only in
+    physics sensing (a geometric trial's row has none: NaN beside physics trials)."""
     res = jax.tree.map(lambda a: np.asarray(a)[:n], res)
     outcome = np.asarray(OUTCOMES)[res.outcome]
     cols = {
@@ -75,6 +76,8 @@ def result_columns(res: rollout.Result, n: int) -> dict[str, np.ndarray]:
         for j, axis in enumerate("xyz"):
             cols[f"contact_{f}_{axis}"] = res.x[:, i, j].astype(float)
             cols[f"normal_{f}_{axis}"] = res.n[:, i, j].astype(float)
+    if res.held is not None:
+        cols["held"] = res.held.astype(bool)
     return cols
 
 

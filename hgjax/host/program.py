@@ -7,6 +7,7 @@ lane pool, or as one batch) over one device or several, and runs every chunk on 
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 
@@ -19,6 +20,10 @@ from hgjax.files import cache_dir
 from hgjax.trial import pool, rollout
 from hgjax.trial.kinematics import make_hand
 from hgjax.trial.model import Model
+from hgjax.trial.physics import make_physics
+from scenes import decompose
+from scenes.decompose import Coacd
+from scenes.physics import physics_model
 from scenes.triangles import padded, stack
 
 DEFAULT_CHUNK = {"cpu": 1024, "gpu": 16384}
@@ -46,14 +51,26 @@ def clustered(platform: str) -> bool:
     return platform in CLUSTERED_PLATFORMS
 
 
-def make_model(devices, scenes, clusters: bool | None = None, controllers=None) -> Model:
+def make_model(
+    devices, scenes, clusters: bool | None = None, controllers=None, coacd: Coacd | None = None
+) -> Model:
     """The model of a run: the hand, the scenes' meshes padded to one triangle count and
     stacked in order, the cast `devices` take (`clustered`, unless `clusters` says), and
-    the controllers (`laws.Controller`s, in order; default the built-ins)."""
+    the controllers (`laws.Controller`s, in order; default the built-ins).
+
+    coacd: None for geometric sensing; else physics sensing of the one scene in
+    `scenes`, on its convex pieces cut with these parameters (`scenes.decompose`). One
+    object per physics model: MJX collides every fingertip with every listed piece, so
+    a stack of objects would multiply each step's cost.
+    """
     pad = padded(max(len(s.mesh.faces) for s in scenes))
     objects = stack([s.triangles(pad_to=pad) for s in scenes])
     cast = clustered(devices[0].platform) if clusters is None else clusters
     model = Model(hand=make_hand(), objects=objects, clustered=cast)
+    if coacd is not None:
+        (scene,) = scenes
+        mj_model = physics_model(decompose.pieces(scene.mesh, coacd))
+        model = dataclasses.replace(model, sensing="physics", physics=make_physics(mj_model))
     return model if controllers is None else model.with_controllers(controllers)
 
 

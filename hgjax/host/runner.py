@@ -62,26 +62,36 @@ def run_sweep(
     done = rundir.finished_ids(out)
     devices = jax.local_devices()
     print(f"devices: {len(devices)} ({devices[0].platform})", flush=True)
-    keys = columns.object_keys(trials)
     names = columns.controller_names(trials)
-    model = program.make_model(
-        devices, [scenes[key] for key in keys], controllers=laws_of(sweep, names)
-    )
-    size = program.chunk_size(devices, chunk_size or sweep.chunk_size, len(trials))
+    laws = laws_of(sweep, names)
+    groups = program_groups(sweep, trials)
+    sizes = [
+        program.chunk_size(devices, chunk_size or sweep.chunk_size, len(rows)) for _, rows in groups
+    ]
     index, count = process
     # Every process (and every rerun) cuts the same chunks and skips those all done.
-    chunks = cut_chunks(sweep, trials, size)
-    mine = [(rows, p) for rows, p in chunks[index::count] if not set(rows["trial_id"]) <= done]
-    compiled = None
-    with _progress(sweep, sum(len(rows) for rows, _ in mine), progress) as bar:
-        for rows, params in mine:
-            inputs = columns.trial_inputs(rows, size, keys, controllers=names)
-            if compiled is None:
+    chunks = [
+        (g, rows, params)
+        for g, (_, group_rows) in enumerate(groups)
+        for rows, params in cut_chunks(sweep, group_rows, sizes[g])
+    ]
+    mine = [c for c in chunks[index::count] if not set(c[1]["trial_id"]) <= done]
+    compiled, models = {}, {}
+    with _progress(sweep, sum(len(rows) for _, rows, _ in mine), progress) as bar:
+        for g, rows, params in mine:
+            coacd, group_rows = groups[g]
+            keys = columns.object_keys(group_rows)
+            if g not in models:
+                group_scenes = [scenes[key] for key in keys]
+                models[g] = program.make_model(devices, group_scenes, controllers=laws, coacd=coacd)
+            inputs = columns.trial_inputs(rows, sizes[g], keys, controllers=names)
+            if g not in compiled:
                 bar.set_postfix_str("compiling")
-                wide = lanes or program.default_lanes(devices, size)
-                compiled = program.Program(devices, model, params, inputs, wide)
-                bar.set_postfix_str(f"compiled in {compiled.compile_s:.1f} s")
-            res = compiled(model, params, inputs, len(rows))
+                # The lane pool is measured for geometric sensing only: physics steps as one batch.
+                wide = None if coacd else lanes or program.default_lanes(devices, sizes[g])
+                compiled[g] = program.Program(devices, models[g], params, inputs, wide)
+                bar.set_postfix_str(f"compiled in {compiled[g].compile_s:.1f} s")
+            res = compiled[g](models[g], params, inputs, len(rows))
             rundir.write_chunk(out, rows.assign(**columns.result_columns(res, len(rows))))
             bar.update(len(rows))
     table = rundir.wait_for_all(out, trials, count)  # every process: all chunks are in
@@ -90,10 +100,13 @@ def run_sweep(
     rundir.write_table(out, table)
     ran = int((~trials["trial_id"].isin(done)).sum())
     info = rundir.write_info(
-        out, **_info(t_start, len(trials), ran, size, compiled, model, devices)
+        out, **_info(t_start, len(trials), ran, max(sizes), compiled, models, devices)
     )
-    if sweep.record:
-        write_records(out, sweep, trials, model, keys, names)
+    geometric = trials[trials["experiment"].isin(geometric_ids(sweep))]
+    if sweep.record and len(geometric):  # physics trials keep no records yet
+        keys = columns.object_keys(geometric)
+        model = program.make_model(devices, [scenes[key] for key in keys], controllers=laws)
+        write_records(out, sweep, geometric, model, keys, names)
     if report:
         _report(out, workers, t_start, info["compile_s"], len(trials))
     return out
@@ -103,6 +116,30 @@ def laws_of(sweep: Sweep, names: list[str]):
     """The controllers `names` (`columns.controller_names`) mean in `sweep`, in order."""
     base = None if sweep.path is None else sweep.path.parent
     return [controllers.resolve(name, base) for name in names]
+
+
+def geometric_ids(sweep: Sweep) -> list[str]:
+    """The experiments of geometric sensing."""
+    return [e.id for e in sweep.experiments if e.sensing == "geometric"]
+
+
+def program_groups(sweep: Sweep, trials: pd.DataFrame):
+    """The trials of each compiled program, [(coacd, rows)], rows in expansion order:
+    every geometric trial in one (coacd None; one stack of all their objects), then the
+    physics trials of each object and decomposition (`Experiment.coacd`) in their own,
+    since a physics model holds one object (`program.make_model`)."""
+    coacd = {e.id: e.coacd() for e in sweep.experiments}
+    keys = [
+        None if coacd[e] is None else (coacd[e], spec, scale)
+        for e, spec, scale in zip(
+            trials["experiment"], trials["object_spec"], trials["scale"], strict=True
+        )
+    ]
+    order = [None] * (None in keys) + list(dict.fromkeys(k for k in keys if k is not None))
+    at = {key: [] for key in order}
+    for i, key in enumerate(keys):
+        at[key].append(i)
+    return [(None if key is None else key[0], trials.iloc[at[key]]) for key in order]
 
 
 def cut_chunks(sweep: Sweep, trials: pd.DataFrame, size: int):
@@ -122,16 +159,20 @@ def cut_chunks(sweep: Sweep, trials: pd.DataFrame, size: int):
     return chunks
 
 
-def _info(t_start, n_trials, n_run, size, compiled, model, devices) -> dict:
-    """What `run.json` says of the run, before the versions."""
+def _info(t_start, n_trials, n_run, size, compiled, models, devices) -> dict:
+    """What `run.json` says of the run, before the versions. `compiled`, `models`: this
+    process's `program.Program`s and models by group (none when every trial was done)."""
+    programs = list(compiled.values())
     return {
         "trials": n_trials,
         "trials_run_now": n_run,
         "wall_s": round(time.perf_counter() - t_start, 3),
-        "compile_s": None if compiled is None else round(compiled.compile_s, 3),
+        "compile_s": round(sum(p.compile_s for p in programs), 3) if programs else None,
         "batch": size,
-        "lanes": None if compiled is None else compiled.lanes,
-        "triangles_padded": int(model.objects.v0.shape[1]),
+        "lanes": programs[0].lanes if programs else None,
+        "triangles_padded": max(
+            (int(m.objects.v0.shape[1]) for m in models.values()), default=None
+        ),
         "device": f"{len(devices)} x {devices[0].device_kind}",
         "devices": len(devices),
     }

@@ -1,0 +1,113 @@
+"""Physics sensing in a sweep: its own programs, its `held` column, its table in the
+report, and a tiny quick-physics run end to end."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from hgjax.analysis.report import _held_table
+from hgjax.host.columns import result_columns
+from hgjax.host.runner import program_groups
+from hgjax.host.sweep import expand, parse_sweep
+from hgjax.trial import rollout
+from scenes.decompose import Coacd
+
+QUICK_PHYSICS = Path(__file__).resolve().parent.parent / "sweeps" / "quick-physics.toml"
+
+MIXED = """
+[defaults]
+trials = 1
+step_sizes_mm = [4]
+orientations_deg = [0]
+[[experiment]]
+id = "geo"
+objects = ["sphere", "concave_cube"]
+[[experiment]]
+id = "phys"
+objects = ["concave_cube", "cube"]
+sensing = "physics"
+[[experiment]]
+id = "fine"
+objects = ["concave_cube"]
+sensing = {mode = "physics", coacd_threshold = 0.1}
+[[experiment]]
+id = "geo2"
+objects = ["cube"]
+"""
+
+
+def test_geometric_trials_share_one_program_and_physics_ones_get_one_per_object():
+    sweep = parse_sweep(MIXED, "mixed.toml")
+    trials = expand(sweep)
+    groups = program_groups(sweep, trials)
+    got = [
+        (coacd, sorted(set(zip(rows["experiment"], rows["object"], strict=True))))
+        for coacd, rows in groups
+    ]
+    assert got == [
+        (None, [("geo", "concave_cube"), ("geo", "sphere"), ("geo2", "cube")]),
+        (Coacd(), [("phys", "concave_cube")]),
+        (Coacd(), [("phys", "cube")]),
+        (Coacd(threshold=0.1), [("fine", "concave_cube")]),
+    ]
+    ids = np.concatenate([rows["trial_id"].to_numpy() for _, rows in groups])
+    assert sorted(ids) == list(trials["trial_id"])  # every trial once
+    for _, rows in groups:  # in expansion order within a program
+        assert list(rows["trial_id"]) == sorted(rows["trial_id"])
+
+
+def _result(n, held):
+    zeros = np.zeros(n)
+    return rollout.Result(
+        outcome=np.zeros(n, np.int32), time_s=zeros, n_probes=np.zeros(n, np.int32),
+        recoveries=np.zeros(n, np.int32), force_residual=zeros, moment_residual=zeros,
+        spread_steps=zeros, x=np.zeros((n, 2, 3)), n=np.zeros((n, 2, 3)), held=held,
+    )  # fmt: skip
+
+
+def test_held_is_a_column_of_physics_trials_only():
+    held = np.array([True, False, True, True])
+    cols = result_columns(_result(4, held), 3)
+    np.testing.assert_array_equal(cols["held"], held[:3])
+    assert "held" not in result_columns(_result(4, None), 4)
+
+
+def test_the_report_counts_held_grasps_among_done_ones():
+    g = pd.DataFrame(
+        {
+            "controller": ["convex"] * 3 + ["switching"] * 3,
+            "success": [True, True, False, True, True, True],
+            "held": [True, False, False, True, True, False],
+        }
+    )
+    text = "\n".join(_held_table(g))
+    assert "| convex-only | 2 | 1 | 50% |" in text and "| switching | 3 | 2 | 67% |" in text
+    assert _held_table(g.drop(columns="held")) == []
+    assert _held_table(g.assign(held=np.nan)) == []
+
+
+def test_a_tiny_quick_physics_runs_end_to_end(tmp_path):
+    """quick-physics at one trial a cell on the cube and its concave cube, through the
+    command: physics trials have `held`, geometric ones none, and the report shows it."""
+    text = QUICK_PHYSICS.read_text().replace("trials = 2", "trials = 1")
+    text = text.replace('controllers = ["convex", "switching"]', 'controllers = ["switching"]')
+    sweep = tmp_path / "tiny-physics.toml"
+    sweep.write_text(text)
+    env = {**os.environ, "HGJAX_CACHE": str(tmp_path / "cache")}
+    out = tmp_path / "run"
+    done = subprocess.run(
+        [sys.executable, "-m", "hgjax.cli", "run", str(sweep), "--out", str(out),
+         "--no-pictures", "--no-progress"],
+        capture_output=True, text=True, env=env, timeout=600,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    table = pd.read_parquet(out / "trials.parquet")
+    physics = table["experiment"].str.endswith("_physics")
+    assert table.loc[physics, "held"].notna().all()
+    assert table.loc[~physics, "held"].isna().all()
+    assert not table.loc[physics & ~table["success"], "held"].astype(bool).any()
+    assert "### Held" in (out / "report.md").read_text()

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from hgjax.analysis.report import _held_table
 from hgjax.host.columns import result_columns
@@ -90,9 +91,11 @@ def test_the_report_counts_held_grasps_among_done_ones():
     assert _held_table(g.assign(held=np.nan)) == []
 
 
+@pytest.mark.slow
 def test_a_tiny_quick_physics_runs_end_to_end(tmp_path):
-    """quick-physics at one trial a cell on the cube and its concave cube, through the
-    command: physics trials have `held`, geometric ones none, and the report shows it."""
+    """quick-physics at one trial a cell and one controller, through the command: physics
+    trials have `held`, geometric ones none, and the report shows it. Slow: each physics
+    program's compile took minutes on the 2-core CPU (README "Physics sensing")."""
     text = QUICK_PHYSICS.read_text().replace("trials = 2", "trials = 1")
     text = text.replace('controllers = ["convex", "switching"]', 'controllers = ["switching"]')
     sweep = tmp_path / "tiny-physics.toml"

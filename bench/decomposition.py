@@ -1,3 +1,4 @@
+# ruff: noqa: E501  (the measured table in the docstring is wider than a line)
 """How far a CoACD convex decomposition is from the true mesh where a fingertip touches,
 and what its pieces cost each MJX step: the measurement behind `scenes.decompose.Coacd`.
 
@@ -6,7 +7,7 @@ mesh as its convex hull. This measures, per object and per CoACD concavity thres
 (the other parameters `Coacd`'s defaults; pieces through `scenes.decompose.pieces`, so
 its disk cache and shipped files serve a rerun):
 
-* the pieces, and the time to decompose (blank when they came from the cache);
+* the pieces, and the time to decompose ("cached" when they came from the cache);
 * the surface error: rays aimed at true surface points along their true inward normal,
   from 5 mm outside, against the union of the pieces; the distance from the first hit to
   the true point;
@@ -20,16 +21,31 @@ its disk cache and shipped files serve a rerun):
 * the cost per step: MJX steps of that sphere, on three slide joints and falling onto the
   object under gravity, its collisions against every piece (`max_contact_points` 8, as
   in physics sensing), `BATCH` of them vmapped, `STEPS` steps in a scan, timed after the
-  compile.
+  compile; and MuJoCo C's steps/s of one such tip on one thread.
 
 Errors are over all samples and over the concave samples alone (mean / 95th percentile).
 Usage: python bench/decomposition.py [OBJECT ...]  (default: sphere cube concave_cube
 capped_cylinder); thresholds `THRESHOLDS`, convex objects one piece (their hull).
 
-Measured on the 2-core CPU shared with other jobs (CoACD 1.0.14, preprocess "on",
-3,000 samples, 1,000 for the tip; "concave" = the samples whose discrete mean curvature
-at 3 mm is negative; MJX steps/s at batch 64, compile apart): see `TABLE` below, copied
-from the run; the README's "Physics sensing" gives the choice.
+Measured on the 2-core CPU shared with other jobs (load 7-12: timings rough, about ±2×
+between runs; CoACD 1.0.14, preprocess "on", 3,000 samples, 1,000 for the tip; "concave" =
+the samples whose discrete mean curvature at 3 mm is negative; MJX at batch 64), printed
+by `python bench/decomposition.py concave_cube capped_cylinder sphere cube`:
+
+| object | threshold | pieces | CoACD (s) | surface error (mm) | ray normal error (°): all; concave | tip normal error (°): all; concave | MJX compile (s) | MJX steps/s | C steps/s | concave samples |
+|---|---|---|---|---|---|---|---|---|---|---|
+| concave_cube | 0.2 | 9 | 264 | 5.31 / 21.81 | 35.40 / 130.02; 45.46 / 149.96 | 14.08 / 31.49; 15.17 / 24.49 | 84 | 10,660 | 18,739 | 65% |
+| concave_cube | 0.1 | 56 | cached | 1.11 / 2.46 | 9.71 / 23.14; 10.76 / 19.56 | 8.04 / 18.56; 9.54 / 18.62 | 199 | 12,054 | 34,577 | 65% |
+| concave_cube | 0.05 | 110 | cached | 0.71 / 1.35 | 6.52 / 16.83; 7.11 / 12.45 | 4.44 / 10.23; 4.82 / 9.58 | 452 | 1,863 | 12,412 | 65% |
+| capped_cylinder | 0.2 | 1 | 3 | 1.89 / 3.99 | 7.29 / 27.17; 53.03 / 172.85 | 3.26 / 24.31; 16.46 / 24.31 | 49 | 45,711 | 35,665 | 11% |
+| capped_cylinder | 0.1 | 4 | cached | 0.55 / 2.36 | 2.91 / 20.29; 12.44 / 24.22 | 2.86 / 15.17; 10.16 / 17.14 | 59 | 56,660 | 62,565 | 11% |
+| capped_cylinder | 0.05 | 12 | cached | 0.41 / 0.96 | 1.84 / 8.61; 6.27 / 10.93 | 2.27 / 7.48; 5.25 / 10.97 | 67 | 9,934 | 33,226 | 11% |
+| sphere | hull | 1 | cached | 0.00 / 0.00 | 0.00 / 0.00; – | 0.00 / 0.00; – | 31 | 53,291 | 90,996 | 0% |
+| cube | hull | 1 | cached | 0.00 / 0.00 | 0.00 / 0.00; – | 0.00 / 0.00; – | 23 | 74,706 | 135,548 | 0% |
+
+The choice (`scenes.decompose.Coacd`, README "Physics sensing"): threshold 0.05, the
+only one whose rounded-tip error on the concave cube is below the ~6° the done test
+allows (|f_n| < 0.1); 0.03 was not run here (see `THRESHOLDS`).
 """
 
 import sys
@@ -45,7 +61,10 @@ from mujoco import mjx
 from scenes import decompose
 from scenes.objects import load_object
 
-THRESHOLDS = (0.2, 0.1, 0.05, 0.03)
+THRESHOLDS = (0.2, 0.1, 0.05)
+"""0.03 (179 pieces of the concave cube, about 1.5° better ray normals than 0.05 in the
+table this bench printed before, with CoACD's "auto" preprocessing) is left out: CoACD took over 11 minutes for 0.05 on
+the shared 2-core CPU, and MJX compiles a collision function per piece."""
 SAMPLES = 3000
 TIP_SAMPLES = 1000
 TIP_RADIUS = 0.0065
@@ -53,9 +72,6 @@ TIP_RADIUS = 0.0065
 PRESS = 0.0005
 """How far the tip overlaps the pieces when its normal is read, m."""
 BATCH, STEPS = 64, 20
-
-TABLE = """
-"""
 
 
 def concave_samples(mesh, points):
@@ -141,6 +157,17 @@ def step_rate(parts) -> tuple[float, float]:
     return compile_s, BATCH * STEPS / (time.perf_counter() - t0)
 
 
+def c_step_rate(parts, steps=2000) -> float:
+    """MuJoCo C's steps/s of one tip falling onto the pieces, on one thread (C culls the
+    pairs in a broad phase; MJX tests every pair)."""
+    m = tip_model(parts)
+    d = mujoco.MjData(m)
+    mujoco.mj_step(m, d, 200)
+    t0 = time.perf_counter()
+    mujoco.mj_step(m, d, steps)
+    return steps / (time.perf_counter() - t0)
+
+
 def first_hits(union, origins, directions):
     """Distance and face of the first hit of each ray on `union` (inf, -1: a miss)."""
     loc, ray, tri = union.ray.intersects_location(origins, directions, multiple_hits=True)
@@ -166,7 +193,7 @@ def pct(a):
 def main(names):
     head = ["object", "threshold", "pieces", "CoACD (s)", "surface error (mm)",
             "ray normal error (°): all; concave", "tip normal error (°): all; concave",
-            "MJX compile (s)", "MJX steps/s", "concave samples"]  # fmt: skip
+            "MJX compile (s)", "MJX steps/s", "C steps/s", "concave samples"]  # fmt: skip
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for name in names:
@@ -193,7 +220,8 @@ def main(names):
                 f"| {name} | {'hull' if convex else th} | {len(parts)} | "
                 f"{'cached' if dt < 1 else f'{dt:.0f}'} | {pct(surf)} | "
                 f"{pct(ray)}; {pct(ray[cc])} | {pct(tip)}; {pct(tip[tc])} | "
-                f"{compile_s:.1f} | {rate:,.0f} | {concave.mean():.0%} |",
+                f"{compile_s:.0f} | {rate:,.0f} | {c_step_rate(parts):,.0f} | "
+                f"{concave.mean():.0%} |",
                 flush=True,
             )
 

@@ -3,10 +3,11 @@
 `run_sweep` is the story of a run. The sweep is checked before anything is written
 (`checks`); the run directory keeps what each chunk finished, so a rerun of the same
 command runs only the trials that have no chunk yet (`rundir`); every object of the
-sweep goes to the program in one stack and every chunk is padded to one batch size, so
-the whole sweep runs on one compiled program per process (`program`), and a chunk mixes
-objects. Each trial's result depends on its own inputs alone, so chunking, batch size,
-device count and resumption change nothing in the table.
+sweep's geometric experiments goes to the program in one stack and every chunk is padded
+to one batch size, so they all run on one compiled program per process (`program`), and
+a chunk mixes objects. Physics sensing adds a program per object (`program_groups`).
+Each trial's result depends on its own inputs alone, so chunking, batch size, device
+count and resumption change nothing in the table.
 """
 
 from __future__ import annotations

@@ -107,6 +107,9 @@ def test_a_batch_of_mixed_objects_gives_each_trial_its_result_alone(model):
             _inputs(quat[rows], np.take(steps, rows), np.take(switching, rows), 0, rows),
         )
         for name in rollout.Result._fields:
+            if getattr(alone, name) is None:  # held: physics sensing only
+                assert getattr(mixed, name) is None, name
+                continue
             np.testing.assert_allclose(
                 getattr(mixed, name)[rows],
                 getattr(alone, name),
@@ -134,8 +137,9 @@ def test_lane_pool_gives_every_trial_the_result_of_one_batch(model):
     # All 7, then the first 4 alone (the rest padding a chunk, never run: zero rows).
     for count in (n, 4):
         pooled = jax.tree.map(np.asarray, pooled_fn(model, params, inputs, count))
-        for name in rollout.Result._fields:
-            np.testing.assert_array_equal(getattr(pooled, name)[count:], 0, err_msg=name)
+        for name, value in pooled._asdict().items():
+            if value is not None:  # held is None in geometric sensing
+                np.testing.assert_array_equal(value[count:], 0, err_msg=name)
         for name in ("outcome", "n_probes", "recoveries"):
             np.testing.assert_array_equal(
                 getattr(pooled, name)[:count], getattr(one, name)[:count], err_msg=name

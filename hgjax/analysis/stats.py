@@ -62,11 +62,10 @@ def body_labels(df: pd.DataFrame) -> pd.Series:
     The `size` experiment has one object name at two scales, so the object factor
     must be the (object, scale) pair, not the name alone.
     """
-    labels = [
-        o if math.isclose(s, 1.0) else f"{o} x{s:g}"
-        for o, s in zip(df["object"].astype(str), df["scale"].astype(float), strict=True)
-    ]
-    return pd.Series(labels, index=df.index, dtype=object)
+    pairs = pd.MultiIndex.from_arrays([df["object"].astype(str), df["scale"].astype(float)])
+    codes, uniques = pairs.factorize()  # a label per pair, not per row: 15k rows are slow
+    labels = [o if math.isclose(s, 1.0) else f"{o} x{s:g}" for o, s in uniques]
+    return pd.Series(np.array(labels, dtype=object)[codes], index=df.index, dtype=object)
 
 
 def experiment_order(experiments: Any) -> list[str]:
@@ -82,7 +81,7 @@ def has_orientation(df: pd.DataFrame) -> bool:
 
 def controllers_in(df: pd.DataFrame) -> list[str]:
     """Controllers present, the study's two first, others after in sorted order."""
-    present = set(df["controller"].astype(str))
+    present = set(df["controller"].astype(str).unique())
     return [c for c in CONTROLLERS if c in present] + sorted(present - set(CONTROLLERS))
 
 
@@ -161,14 +160,19 @@ def _design(df: pd.DataFrame) -> tuple[pd.DataFrame, str]:
     there is more than one object (size, random_pose) it enters as an extra main
     effect: the study crossed the controller factors, not the objects, and a full
     object interaction would leave few trials per cell.
+
+    Each factor is a pandas Categorical of its levels' names, sorted as patsy sorts
+    strings: the same design matrix as from the strings themselves, but patsy reads a
+    Categorical's codes where it would look at every string (three quarters of the
+    time of building the study's designs).
     """
     d = pd.DataFrame(
         {
             "time_s": df["time_s"].astype(float).to_numpy(),
-            "controller": df["controller"].astype(str).to_numpy(),
-            "step_size": df["step_size_mm"].map("{:g}".format).to_numpy(),
-            "orientation": df["orientation_deg"].map("{:g}".format).to_numpy(),
-            "object": body_labels(df).to_numpy(),
+            "controller": _levels(df["controller"].astype(str)),
+            "step_size": _levels(df["step_size_mm"].map("{:g}".format)),
+            "orientation": _levels(df["orientation_deg"].map("{:g}".format)),
+            "object": _levels(body_labels(df)),
         }
     )
     crossed = ["controller", "step_size"] + (["orientation"] if has_orientation(df) else [])
@@ -180,6 +184,15 @@ def _design(df: pd.DataFrame) -> tuple[pd.DataFrame, str]:
     if d["object"].nunique() > 1:
         rhs += " + C(object)"
     return d, f"time_s ~ {rhs}"
+
+
+def _levels(names: pd.Series) -> pd.Categorical:
+    """A factor's values as a Categorical whose categories are its names in sorted order
+    (the order patsy gives the levels of strings, so the same columns in the same order),
+    held as Python strings: patsy walks every value, and pandas' Arrow-backed strings are
+    slow to walk one by one."""
+    codes, uniques = pd.factorize(names, sort=True)
+    return pd.Categorical.from_codes(codes, categories=pd.Index(list(uniques), dtype=object))
 
 
 def anova_time(df: pd.DataFrame, successful_only: bool = False) -> dict[str, Any]:
@@ -212,7 +225,7 @@ def anova_time(df: pd.DataFrame, successful_only: bool = False) -> dict[str, Any
             warnings.simplefilter("ignore")
             model = smf.ols(formula, data=d).fit()
             exog = model.model.exog
-            if np.linalg.matrix_rank(exog) < exog.shape[1]:
+            if _rank(model.model.wexog_singular_values, exog.shape) < exog.shape[1]:
                 raise ValueError("singular design: some factor cells are empty")
             if model.df_resid < 1:
                 raise ValueError(f"too few trials: {len(d)} for {exog.shape[1]} parameters")
@@ -231,6 +244,13 @@ def anova_time(df: pd.DataFrame, successful_only: bool = False) -> dict[str, Any
                 "p": _num(row["PR(>F)"]),
             }
     return res
+
+
+def _rank(singular_values: np.ndarray, shape: tuple[int, int]) -> int:
+    """`np.linalg.matrix_rank` of a matrix of `shape` from its singular values (the OLS
+    fit's, by `pinv`): the same tolerance, without a second SVD of the design."""
+    tol = singular_values.max(initial=0.0) * max(shape) * np.finfo(singular_values.dtype).eps
+    return int((singular_values > tol).sum())
 
 
 def chi2_steps(df: pd.DataFrame) -> dict[str, dict[str, Any]]:
@@ -320,7 +340,7 @@ def paired_outcomes(df: pd.DataFrame) -> dict[str, Any]:
         pairs, alike, switching_only, convex_only, p (None without discordant pairs or
         without both controllers).
     """
-    if not set(CONTROLLERS) <= set(df["controller"].astype(str)):
+    if not set(CONTROLLERS) <= set(df["controller"].astype(str).unique()):
         return {"pairs": 0, "alike": 0, "switching_only": 0, "convex_only": 0, "p": None}
     by = {c: df[df["controller"] == c] for c in CONTROLLERS}
     keys = [k for k in PAIR_KEYS if k in df.columns]

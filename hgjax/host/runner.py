@@ -22,7 +22,6 @@ import pandas as pd
 
 from hgjax.host import checks, columns, controllers, program, rundir
 from hgjax.host.sweep import Sweep
-from hgjax.host.workers import Workers
 from hgjax.trial import rollout
 from hgjax.trial.params import ControllerParams
 
@@ -35,7 +34,6 @@ def run_sweep(
     process: tuple[int, int] = (0, 1),
     report: bool = True,
     lanes: int | None = None,
-    workers: Workers | None = None,
 ) -> Path:
     """Run every trial of `sweep` that `out` lacks, then write the table and report.
 
@@ -49,8 +47,6 @@ def run_sweep(
         directory (multi-host); each runs every count-th chunk.
       report: write summary, statistics, figures and report.md at the end.
       lanes: lanes of the lane pool that steps each chunk (default: `default_lanes`).
-      workers: `workers.report_workers()` to write the report in (default: this process).
-        Started before the run, their imports overlap its compile and trials.
 
     Raises:
       UserError: the sweep cannot run (`checks`), or `out` holds another run.
@@ -109,7 +105,7 @@ def run_sweep(
         model = program.make_model(devices, [scenes[key] for key in keys], controllers=laws)
         write_records(out, sweep, geometric, model, keys, names)
     if report:
-        _report(out, workers, t_start, info["compile_s"], len(trials))
+        _report(out, t_start, info["compile_s"], len(trials))
     return out
 
 
@@ -185,11 +181,11 @@ def _progress(sweep: Sweep, total: int, show: bool):
     return tqdm(total=total, unit="trial", disable=not show, desc=sweep.name, dynamic_ncols=True)
 
 
-def _report(out: Path, workers, t_start: float, compile_s: float | None, n: int) -> None:
+def _report(out: Path, t_start: float, compile_s: float | None, n: int) -> None:
     from hgjax.analysis.report import write_report
 
     t_report = time.perf_counter()
-    write_report(out, workers)
+    write_report(out)
     t_end = time.perf_counter()
     compiled = "" if compile_s is None else f"compile {compile_s:.1f} s, "
     print(

@@ -301,10 +301,12 @@ def _random_rays(mesh, rng, n):
 
 
 _MJX_MISSES_THE_DISH = pytest.mark.xfail(
+    tuple(int(v) for v in mujoco.__version__.split(".")[:2]) < (4, 1),
     strict=True,
-    reason="mjx.ray gives distance 0 for every ray straight into the capped cylinder's dish "
-    "since the dish spans the whole end (BUILDER_VERSION 5), where mj_ray and hgjax's caster "
-    "find the dish; not investigated (the rollout does not use mjx.ray)",
+    reason="before MuJoCo 4.1, mjx.ray gave distance 0 for every ray straight into the "
+    "capped cylinder's dish since the dish spans the whole end (BUILDER_VERSION 5), where "
+    "mj_ray and hgjax's caster find the dish; on 4.1.0 all three agree (the rollout does "
+    "not use mjx.ray)",
 )
 _RAY_SCENES = [
     pytest.param(*s, id=i, marks=_MJX_MISSES_THE_DISH if s[0] == "capped_cylinder" else ())

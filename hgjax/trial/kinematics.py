@@ -15,10 +15,12 @@ centre-of-mass pass it needs.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 
 from scenes import scene
@@ -48,21 +50,27 @@ class Hand(NamedTuple):
     upper: jnp.ndarray  # (nq,) rad
 
 
-def make_hand() -> Hand:
-    """The hand of `scenes/hand.xml` (`scene.hand_model`) as hinge chains.
+def make_hand(m: mujoco.MjModel | None = None, tip_sites=None) -> Hand:
+    """A hand as hinge chains: `m`, by default the hand of `scenes/hand.xml`
+    (`scene.hand_model`), whose points "tip" are the sites `tip_sites` (ids, one per
+    finger; default `scene.hand_info`'s tip sites, the very ends of the fingertips).
 
     Raises ValueError for a hand that is not k serial chains of one hinge per body, the
-    link bodies of `scene.hand_info` the last three of each and its tip site on the last.
+    link bodies of `scene.hand_info` the last three of each and its tip site on the last
+    or on a body fixed to it.
     """
-    m = scene.hand_model()
+    m = scene.hand_model() if m is None else m
     info = scene.hand_info(m)
+    if tip_sites is not None:
+        info = dataclasses.replace(info, tip_site=np.asarray(tip_sites, np.int32))
     chains = info.joint  # (k, n) joint ids, dof order
     bodies = m.jnt_bodyid[chains]
     serial = (m.body_parentid[bodies[:, 1:]] == bodies[:, :-1]).all()
     one_each = len(set(bodies.ravel())) == bodies.size
     in_order = (m.jnt_qposadr[chains] == np.arange(chains.size).reshape(chains.shape)).all()
     links = (info.link_body == bodies[:, -3:]).all()
-    tips = (m.site_bodyid[info.tip_site] == bodies[:, -1]).all()
+    last = bodies[:, -1]
+    tips = all(_fixed_to(m, m.site_bodyid[s], b) for s, b in zip(info.tip_site, last, strict=True))
     if not (serial and one_each and in_order and links and tips):
         raise ValueError("the hand must be serial chains of one hinge per body, tips on the last")
     base = m.body_parentid[bodies[:, 0]]
@@ -79,10 +87,30 @@ def make_hand() -> Hand:
         jnt_pos=f32(m.jnt_pos[chains]),
         jnt_axis=f32(m.jnt_axis[chains]),
         qpos0=f32(m.qpos0[m.jnt_qposadr[chains]]),
-        tip_pos=f32(m.site_pos[info.tip_site]),
+        tip_pos=f32(_site_in_body(m, info.tip_site, bodies[:, -1])),
         lower=jnp.asarray(info.lower),
         upper=jnp.asarray(info.upper),
     )
+
+
+def _fixed_to(m: mujoco.MjModel, body: int, last: int) -> bool:
+    """Whether `body` is `last` or a descendant of it joined by no joint."""
+    while body != last:
+        if body == 0 or m.body_jntnum[body]:
+            return False
+        body = m.body_parentid[body]
+    return True
+
+
+def _site_in_body(m: mujoco.MjModel, sites, bodies) -> np.ndarray:
+    """Each site's position in the frame of its finger's last body (k, 3): the model's own
+    offset for a site of that body, else where the kinematics at qpos0 put it there."""
+    if (m.site_bodyid[sites] == bodies).all():
+        return m.site_pos[sites]
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    rot = d.xmat[bodies].reshape(-1, 3, 3)
+    return np.einsum("kji,kj->ki", rot, d.site_xpos[sites] - d.xpos[bodies])
 
 
 def _rotate(vec, quat):

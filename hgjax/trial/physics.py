@@ -71,6 +71,7 @@ class Physics(NamedTuple):
     model: mjx.Model
     hand: Hand  # the kinematic hand whose tip sites are the sphere centres (IK)
     centre_site: jnp.ndarray  # (k,) int32 load-cell sites in `model`
+    hand_joint: jnp.ndarray  # (k, n) int32 each finger's hinges in `model`, dof order
     force_adr: jnp.ndarray  # (k,) int32 sensordata address of each force sensor
     torque_adr: jnp.ndarray  # (k,) int32 sensordata address of each torque sensor
     object_body: jnp.ndarray  # () int32
@@ -85,19 +86,14 @@ def make_physics(mj_model: mujoco.MjModel, *, force_noise=0.0, torque_noise=0.0)
     (standard deviations, N and N m) off by default."""
     name = lambda t, n: mujoco.mj_name2id(mj_model, t, n)  # noqa: E731
     hand_m = scene.centre_hand_model()
-    info = hand_info(hand_m)
     centres = [name(mujoco.mjtObj.mjOBJ_SITE, s) for s in scene.CENTRE_SITES]
-    hand = Hand(
-        model=mjx.put_model(hand_m),
-        tip_site=jnp.asarray(
-            [mujoco.mj_name2id(hand_m, mujoco.mjtObj.mjOBJ_SITE, s) for s in scene.CENTRE_SITES],
-            jnp.int32,
-        ),
-        link_body=jnp.asarray(info.link_body),
-        joint=jnp.asarray(info.joint),
-        lower=jnp.asarray(info.lower),
-        upper=jnp.asarray(info.upper),
+    hand = kinematics.make_hand(
+        hand_m, [mujoco.mj_name2id(hand_m, mujoco.mjtObj.mjOBJ_SITE, s) for s in scene.CENTRE_SITES]
     )
+    hinges = [
+        [mujoco.mj_id2name(hand_m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in f]
+        for f in hand_info(hand_m).joint
+    ]
     joint = name(mujoco.mjtObj.mjOBJ_JOINT, scene.OBJECT_BODY)
     adr = lambda names: jnp.asarray(  # noqa: E731
         [mj_model.sensor_adr[name(mujoco.mjtObj.mjOBJ_SENSOR, s)] for s in names], jnp.int32
@@ -106,6 +102,9 @@ def make_physics(mj_model: mujoco.MjModel, *, force_noise=0.0, torque_noise=0.0)
         model=mjx.put_model(mj_model),
         hand=hand,
         centre_site=jnp.asarray(centres, jnp.int32),
+        hand_joint=jnp.asarray(
+            [[name(mujoco.mjtObj.mjOBJ_JOINT, j) for j in f] for f in hinges], jnp.int32
+        ),
         force_adr=adr(scene.FORCE_SENSORS),
         torque_adr=adr(scene.TORQUE_SENSORS),
         object_body=jnp.int32(name(mujoco.mjtObj.mjOBJ_BODY, scene.OBJECT_BODY)),
@@ -238,8 +237,10 @@ def _press(phys: Physics, d: mjx.Data, direction, force):
     centre, so q_set = q + Jᵀ F / KP (a normal force passes through the centre)."""
     q = d.qpos[: phys.hand.lower.shape[0]]
     centre = d.site_xpos[phys.centre_site]
+    joint = phys.hand_joint
     offsets = [
-        kinematics.hinge_jacobian(phys.hand, d, i, centre[i]).T @ (force * direction[i])
+        kinematics.hinge_jacobian(d.xaxis[joint[i]], d.xanchor[joint[i]], centre[i]).T
+        @ (force * direction[i])
         for i in range(centre.shape[0])
     ]
     return q + jnp.concatenate(offsets) / scene.KP

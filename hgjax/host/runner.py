@@ -66,6 +66,7 @@ def run_sweep(
     names = columns.controller_names(trials)
     laws = laws_of(sweep, names)
     groups = program_groups(sweep, trials)
+    keys = [columns.object_keys(rows) for _, rows in groups]  # each program's stack of objects
     sizes = [
         program.chunk_size(devices, chunk_size or sweep.chunk_size, len(rows)) for _, rows in groups
     ]
@@ -80,15 +81,13 @@ def run_sweep(
     compiled, models = {}, {}
     with _progress(sweep, sum(len(rows) for _, rows, _ in mine), progress) as bar:
         for g, rows, params in mine:
-            coacd, group_rows = groups[g]
-            keys = columns.object_keys(group_rows)
+            coacd = groups[g][0]
             if g not in models:
-                group_scenes = [scenes[key] for key in keys]
                 with profile.part("model"):
                     models[g] = program.make_model(
-                        devices, group_scenes, controllers=laws, coacd=coacd
+                        devices, [scenes[k] for k in keys[g]], controllers=laws, coacd=coacd
                     )
-            inputs = columns.trial_inputs(rows, sizes[g], keys, controllers=names)
+            inputs = columns.trial_inputs(rows, sizes[g], keys[g], controllers=names)
             if g not in compiled:
                 bar.set_postfix_str("compiling")
                 # The lane pool is measured for geometric sensing only: physics steps as one batch.
@@ -109,11 +108,14 @@ def run_sweep(
     info = rundir.write_info(
         out, **_info(t_start, len(trials), ran, max(sizes), compiled, models, devices)
     )
-    geometric = trials[trials["experiment"].isin(geometric_ids(sweep))]
-    if sweep.record and len(geometric):  # physics trials keep no records yet
-        keys = columns.object_keys(geometric)
-        model = program.make_model(devices, [scenes[key] for key in keys], controllers=laws)
-        write_records(out, sweep, geometric, model, keys, names)
+    if sweep.record and groups and groups[0][0] is None:  # physics trials keep no records yet
+        # The geometric program's model, built again only when this process ran none of it.
+        model = (
+            models[0]
+            if 0 in models
+            else program.make_model(devices, [scenes[k] for k in keys[0]], controllers=laws)
+        )
+        write_records(out, sweep, groups[0][1], model, keys[0], names)
     if report:
         _report(out, t_start, info["compile_s"], len(trials))
     return out
@@ -123,11 +125,6 @@ def laws_of(sweep: Sweep, names: list[str]):
     """The controllers `names` (`columns.controller_names`) mean in `sweep`, in order."""
     base = None if sweep.path is None else sweep.path.parent
     return [controllers.resolve(name, base) for name in names]
-
-
-def geometric_ids(sweep: Sweep) -> list[str]:
-    """The experiments of geometric sensing."""
-    return [e.id for e in sweep.experiments if e.sensing == "geometric"]
 
 
 def program_groups(sweep: Sweep, trials: pd.DataFrame):

@@ -187,8 +187,6 @@ def cmd_show(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from hgjax import profile
-
     if args.profile:
         profile.start()
     with profile.part("report"):

@@ -216,12 +216,14 @@ def rest(phys: Physics, pose: Pose, q) -> mjx.Data:
     return mjx.kinematics(m, d.replace(qpos=qpos, ctrl=q.astype(d.ctrl.dtype)))
 
 
-def _in_place(phys: Physics, d: mjx.Data, held: mjx.Data) -> mjx.Data:
-    """d with the object put back where `held` has it, at rest."""
+def _in_place(phys: Physics, d: mjx.Data, held: mjx.Data, free=False) -> mjx.Data:
+    """d with the object put back where `held` has it, at rest; d as it is if `free`."""
     obj = jax.lax.dynamic_slice(held.qpos, (phys.object_qpos,), (7,))
+    obj = jnp.where(free, jax.lax.dynamic_slice(d.qpos, (phys.object_qpos,), (7,)), obj)
+    vel = jnp.where(free, jax.lax.dynamic_slice(d.qvel, (phys.object_dof,), (6,)), 0.0)
     return d.replace(
         qpos=jax.lax.dynamic_update_slice(d.qpos, obj, (phys.object_qpos,)),
-        qvel=jax.lax.dynamic_update_slice(d.qvel, jnp.zeros(6, d.qvel.dtype), (phys.object_dof,)),
+        qvel=jax.lax.dynamic_update_slice(d.qvel, vel.astype(d.qvel.dtype), (phys.object_dof,)),
     )
 
 
@@ -246,6 +248,21 @@ def _press(phys: Physics, d: mjx.Data, direction, force):
     return q + jnp.concatenate(offsets) / scene.KP
 
 
+class Plan(NamedTuple):
+    """A motion as data: the setpoint schedule `run` follows and when it ends. Every
+    motion of a trial (the first touch, a probe, the hold's settle and pushes) is one
+    `Plan`, so that one `run`, the trial's only `mjx.step`, steps them all."""
+
+    hold: jnp.ndarray  # (nq,) setpoints of the fingers not moving (and the start's)
+    waypoints: jnp.ndarray  # (W, nq) joint setpoints at the segments' ends
+    lengths: jnp.ndarray  # (W,) m, each segment's fingertip path (its time at `speed`)
+    segments: jnp.ndarray  # () int32 the real segments: those past are padding
+    guard_from: jnp.ndarray  # () int32 the first segment whose touch stops a finger
+    move: jnp.ndarray  # (k,) bool the fingers that follow the waypoints
+    steps: jnp.ndarray  # () int32 the fewest steps the motion takes
+    free: jnp.ndarray  # () bool the object is let go (else held where the start has it)
+
+
 class _Motion(NamedTuple):
     """Where a motion left the hand."""
 
@@ -255,36 +272,60 @@ class _Motion(NamedTuple):
     steps: jnp.ndarray  # () int32 physics steps taken
 
 
-def _move(phys, params, pose, q, hold, waypoints, lengths, guard_from, move) -> _Motion:
-    """Servo the fingers in `move` (k,) through joint `waypoints` (W, nq), from q.
+SEGMENTS = max(APPROACH_STAGES, 3)
+"""Waypoints of every plan: the first touch's stages, or a probe's three segments
+(retract, translate, approach) padded."""
 
-    The setpoint runs from `hold` (nq,) through the waypoints in straight joint-space
-    lines, segment j taking lengths[j] / speed seconds (lengths (W,) of its fingertip
-    path, m); the fingers not moving keep `hold`. From segment `guard_from` on, a moving
-    finger whose load cell reads more than `TOUCH_FORCE` stops there and presses with
-    `PRESS_FORCE` along what it reads; the motion ends when every touched finger has
-    pressed `SETTLE_STEPS` steps and the rest have run their whole path.
+
+def _plan(hold, waypoints, lengths, guard_from, move, steps=0, free=False) -> Plan:
+    """A `Plan` of these segments, padded to `SEGMENTS` with the last waypoint."""
+    w = waypoints.shape[0]
+    pad = SEGMENTS - w
+    return Plan(
+        hold=hold,
+        waypoints=jnp.concatenate([waypoints, jnp.repeat(waypoints[-1:], pad, axis=0)]),
+        lengths=jnp.concatenate([lengths, jnp.zeros(pad, lengths.dtype)]),
+        segments=jnp.int32(w),
+        guard_from=jnp.int32(guard_from),
+        move=move,
+        steps=jnp.int32(steps),
+        free=jnp.asarray(free),
+    )
+
+
+def run(phys: Physics, params: ControllerParams, d0: mjx.Data, plan: Plan) -> _Motion:
+    """Servo the fingers from d0 (its ctrl `plan.hold`) as `plan` says.
+
+    The setpoint of a finger in `plan.move` runs from `hold` through the waypoints in
+    straight joint-space lines, segment j taking lengths[j] / speed seconds; the fingers
+    not moving keep `hold`. From segment `guard_from` on, a moving finger whose load cell
+    reads more than `TOUCH_FORCE` stops there and presses with `PRESS_FORCE` along what
+    it reads; the motion ends when every touched finger has pressed `SETTLE_STEPS` steps,
+    the rest have run their whole path, and `plan.steps` steps have passed. The object
+    is held where d0 has it, unless `plan.free`.
     """
     dt = phys.model.opt.timestep
-    counts = jnp.maximum(jnp.ceil(lengths / (params.speed * dt)), 1).astype(jnp.int32)
+    real = jnp.arange(SEGMENTS) < plan.segments
+    counts = jnp.maximum(jnp.ceil(plan.lengths / (params.speed * dt)), 1).astype(jnp.int32)
+    counts = jnp.where(real, counts, 0)
     ends = jnp.cumsum(counts)
     starts = ends - counts
-    guard_at = starts[guard_from]
-    points = jnp.concatenate([hold[None], waypoints])
+    guard_at = starts[plan.guard_from]
+    points = jnp.concatenate([plan.hold[None], plan.waypoints])
     dofs = lambda v: jnp.repeat(v, DOFS_PER_FINGER)  # noqa: E731
+    move = plan.move
     k = move.shape[0]
-    d0 = rest(phys, pose, q).replace(ctrl=hold.astype(q.dtype))
 
     def setpoint(i):
-        j = jnp.clip(jnp.searchsorted(ends, i, side="right"), 0, counts.shape[0] - 1)
-        frac = jnp.clip((i - starts[j] + 1) / counts[j], 0.0, 1.0)
+        j = jnp.clip(jnp.searchsorted(ends, i, side="right"), 0, plan.segments - 1)
+        frac = jnp.clip((i - starts[j] + 1) / jnp.maximum(counts[j], 1), 0.0, 1.0)
         return points[j] + frac * (points[j + 1] - points[j])
 
     def body(c):
         d, i, touched, settled, press, path = c
         ctrl = jnp.where(dofs(move & ~touched), setpoint(i), press)
         before = d.site_xpos[phys.centre_site]
-        d = step(phys, d.replace(ctrl=ctrl), d0)
+        d = mjx.step(phys.model, _in_place(phys, d.replace(ctrl=ctrl), d0, plan.free))
         force, _ = _load(phys, d)
         magnitude = jnp.linalg.norm(force, axis=-1)
         new = move & ~touched & (i >= guard_at) & (magnitude > TOUCH_FORCE)
@@ -298,15 +339,16 @@ def _move(phys, params, pose, q, hold, waypoints, lengths, guard_from, move) -> 
     def running(c):
         _, i, touched, settled, _, _ = c
         settling = jnp.any(touched & (settled < SETTLE_STEPS))
-        return settling | ((i < ends[-1]) & jnp.any(move & ~touched))
+        return settling | (i < plan.steps) | ((i < ends[-1]) & jnp.any(move & ~touched))
 
     zero = jnp.zeros(k, jnp.int32)
-    carry = (d0, jnp.int32(0), jnp.zeros(k, bool), zero, hold, jnp.zeros(k, q.dtype))
+    dtype = plan.hold.dtype
+    carry = (d0, jnp.int32(0), jnp.zeros(k, bool), zero, plan.hold, jnp.zeros(k, dtype))
     d, steps, touched, _, _, path = jax.lax.while_loop(running, body, carry)
     return _Motion(d=d, touched=touched, path=path, steps=steps)
 
 
-def _touch(model, params, pose, at: Contact, motion: _Motion, move, key) -> Touch:
+def touch(model, params, pose, at: Contact, motion: _Motion, move, key) -> Touch:
     """The Touch a motion gives: the sensed contacts of the fingers that touched with
     their links clear of the object; the old contact elsewhere."""
     phys = model.physics
@@ -330,11 +372,11 @@ def _centres(phys: Physics, q):
     return kinematics.link_points(phys.hand, q)[:, -1]
 
 
-def probe(model, params: ControllerParams, pose: Pose, at: Contact, dx, move, key=None) -> Touch:
-    """Probe with the fingers in `move` (k,) from their contacts `at` by dx (k, 3), m:
-    `hgjax.trial.probe.probe` in physics. `key`: the sensor noise's PRNG key."""
-    phys = model.physics
-    key = jax.random.key(0) if key is None else key
+def probe_plan(phys: Physics, params: ControllerParams, d: mjx.Data, at: Contact, dx, move):
+    """The `Plan` of a probe of the fingers in `move` (k,) from their contacts `at` by
+    dx (k, 3), m, with d the data at rest at `at.q` (`rest`): IK of the fingertip
+    centres at the ends of the retract, the translation and the approach; the fingers
+    press on their old contacts until they move."""
     q, x, n = at
     r = scene.TIP_RADIUS
     here = _centres(phys, q)
@@ -350,25 +392,34 @@ def probe(model, params: ControllerParams, pose: Pose, at: Contact, dx, move, ke
             for v in (up - here, dx, params.approach_max * n)
         ]
     )
-    d = rest(phys, pose, q)
     hold = _press(phys, d, -n, PRESS_FORCE)
-    motion = _move(phys, params, pose, q, hold, jnp.stack(waypoints), lengths, 1, move)
-    return _touch(model, params, pose, at, motion, move, key)
+    return _plan(hold, jnp.stack(waypoints), lengths, 1, move)
 
 
-def first_touch(model, params: ControllerParams, pose: Pose, key=None):
-    """Close the open hand until each fingertip meets the object: `probe.first_touch` in
-    physics. Each fingertip's centre follows the straight line from the open hand toward
-    the other finger, through `APPROACH_STAGES` IK waypoints with the distal link held
-    along the line, a guarded move the whole way.
-
-    Returns a `Touch` and whether the open hand's links are clear of the object.
-    """
+def probe(model, params: ControllerParams, pose: Pose, at: Contact, dx, move, key=None) -> Touch:
+    """Probe with the fingers in `move` (k,) from their contacts `at` by dx (k, 3), m:
+    `hgjax.trial.probe.probe` in physics. `key`: the sensor noise's PRNG key."""
     phys = model.physics
     key = jax.random.key(0) if key is None else key
-    dtype = phys.hand.lower.dtype
-    q0 = jnp.asarray(open_pose(), dtype)
+    d = rest(phys, pose, at.q)
+    plan = probe_plan(phys, params, d, at, dx, move)
+    motion = run(phys, params, d.replace(ctrl=plan.hold), plan)
+    return touch(model, params, pose, at, motion, move, key)
+
+
+def opening(phys: Physics) -> Contact:
+    """The open hand as a contact: its joint angles and fingertip centres, no normal."""
+    q0 = jnp.asarray(open_pose(), phys.hand.lower.dtype)
     start = _centres(phys, q0)
+    return Contact(q=q0, x=start, n=jnp.zeros_like(start))
+
+
+def first_plan(phys: Physics) -> Plan:
+    """The `Plan` of the first touch: each fingertip's centre follows the straight line
+    from the open hand toward the other finger, through `APPROACH_STAGES` IK waypoints
+    with the distal link held along the line, a guarded move the whole way."""
+    q0, start, _ = opening(phys)
+    dtype = q0.dtype
     k = start.shape[0]
     end = start * jnp.array([0.0, 1.0, 1.0], dtype)  # the line's end: x = 0
     frac = jnp.arange(1, APPROACH_STAGES + 1, dtype=dtype) / APPROACH_STAGES
@@ -382,38 +433,85 @@ def first_touch(model, params: ControllerParams, pose: Pose, key=None):
     lengths = jnp.full(
         APPROACH_STAGES, jnp.max(jnp.linalg.norm(end - start, axis=-1)) / APPROACH_STAGES
     )
-    move = jnp.ones(k, bool)
-    motion = _move(phys, params, pose, q0, q0, waypoints, lengths, 0, move)
-    at = Contact(q=q0, x=start, n=jnp.zeros_like(start))
-    touch = _touch(model, params, pose, at, motion, move, key)
-    clear = links_clear(model, params, pose, kinematics.link_points(model.hand, q0))
-    return touch, jnp.all(clear)
+    return _plan(q0, waypoints, lengths, 0, jnp.ones(k, bool))
+
+
+def open_clear(model, params: ControllerParams, pose: Pose) -> jnp.ndarray:
+    """Whether the open hand's links are clear of the object: () bool."""
+    q0 = jnp.asarray(open_pose(), model.physics.hand.lower.dtype)
+    return jnp.all(links_clear(model, params, pose, kinematics.link_points(model.hand, q0)))
+
+
+def first_touch(model, params: ControllerParams, pose: Pose, key=None):
+    """Close the open hand until each fingertip meets the object (`first_plan`):
+    `probe.first_touch` in physics.
+
+    Returns a `Touch` and whether the open hand's links are clear of the object.
+    """
+    phys = model.physics
+    key = jax.random.key(0) if key is None else key
+    plan = first_plan(phys)
+    at = opening(phys)
+    motion = run(phys, params, rest(phys, pose, at.q), plan)
+    return touch(model, params, pose, at, motion, plan.move, key), open_clear(model, params, pose)
+
+
+PUSHES = 6
+"""The hold test's pushes: +x, +y, +z, −x, −y, −z."""
+
+
+def push(i) -> jnp.ndarray:
+    """The hold test's i-th push on the object (3,), N."""
+    return (jnp.concatenate([jnp.eye(3), -jnp.eye(3)]) * HOLD_FORCE)[i]
+
+
+def settle_plan(phys: Physics, d: mjx.Data, at: Contact) -> Plan:
+    """The `Plan` of the hold's squeeze, with d the data at rest at `at.q`: the fingers
+    press along their sensed normals with `PRESS_FORCE` for `SETTLE_STEPS`, the object
+    held."""
+    hold = _press(phys, d, -at.n, PRESS_FORCE)
+    k = at.x.shape[0]
+    return _plan(hold, hold[None], jnp.zeros(1, hold.dtype), 0, jnp.zeros(k, bool), SETTLE_STEPS)
+
+
+def push_plan(settle: Plan) -> Plan:
+    """The `Plan` of one of the hold's pushes after `settle`: the same squeeze, the
+    object let go, `HOLD_STEPS` steps."""
+    return settle._replace(steps=jnp.int32(HOLD_STEPS), free=jnp.asarray(True))
+
+
+def released(phys: Physics, settled: mjx.Data, held: mjx.Data) -> mjx.Data:
+    """The squeeze's last data with the object let go where `held` has it, at rest."""
+    return _in_place(phys, settled, held)
+
+
+def pushed(phys: Physics, d: mjx.Data, force) -> mjx.Data:
+    """d with `force` (3,), N, acting on the object's centre."""
+    wrench = jnp.zeros_like(d.xfrc_applied[0]).at[:3].set(force)
+    return d.replace(xfrc_applied=d.xfrc_applied.at[phys.object_body].set(wrench))
+
+
+def moved(phys: Physics, d: mjx.Data, pose: Pose) -> jnp.ndarray:
+    """How far the object's centre is from its pose's, m."""
+    return jnp.linalg.norm(d.xpos[phys.object_body] - pose.pos)
 
 
 def hold(model, params: ControllerParams, pose: Pose, at: Contact) -> jnp.ndarray:
     """Whether the grasp at `at` holds the object: () bool.
 
     The fingers press along their sensed normals with `PRESS_FORCE` and settle with the
-    object still held; then the object is let go and pushed with `HOLD_FORCE` along
-    ±x, ±y, ±z in turn (each from the settled state) for `HOLD_STEPS`. It holds if the
-    object's centre moved less than `HOLD_TOLERANCE` under every push.
+    object still held (`settle_plan`); then the object is let go and pushed with
+    `HOLD_FORCE` along ±x, ±y, ±z in turn (each from the settled state) for
+    `HOLD_STEPS`. It holds if the object's centre moved less than `HOLD_TOLERANCE`
+    under every push.
     """
     phys = model.physics
     d0 = rest(phys, pose, at.q)
-    ctrl = _press(phys, d0, -at.n, PRESS_FORCE)
-    d0 = d0.replace(ctrl=ctrl)
+    plan = settle_plan(phys, d0, at)
+    d0 = d0.replace(ctrl=plan.hold)
+    start = released(phys, run(phys, params, d0, plan).d, d0)
 
-    def settle(d, _):
-        return step(phys, d, d0), None
+    def one(i):
+        return moved(phys, run(phys, params, pushed(phys, start, push(i)), push_plan(plan)).d, pose)
 
-    d, _ = jax.lax.scan(settle, d0, None, length=SETTLE_STEPS)
-    d = _in_place(phys, d, d0)  # let go of it where it was held, at rest
-    pushes = jnp.concatenate([jnp.eye(3), -jnp.eye(3)]) * HOLD_FORCE
-
-    def pushed(push):
-        wrench = jnp.zeros_like(d.xfrc_applied[0]).at[:3].set(push)
-        load = d.replace(xfrc_applied=d.xfrc_applied.at[phys.object_body].set(wrench))
-        free, _ = jax.lax.scan(lambda d, _: (mjx.step(phys.model, d), None), load, None, HOLD_STEPS)
-        return jnp.linalg.norm(free.xpos[phys.object_body] - pose.pos)
-
-    return jnp.all(jax.vmap(pushed)(pushes) < HOLD_TOLERANCE)
+    return jnp.all(jax.vmap(one)(jnp.arange(PUSHES)) < HOLD_TOLERANCE)

@@ -211,6 +211,12 @@ def init(model: Model, params: ControllerParams, inputs: TrialInputs) -> Trial:
     """The trial after the first touch, every controller's fingers in their `init` state."""
     key, sub = jax.random.split(sensing.noise_key(inputs.seed))
     touch, n, clear = _first_touch(model, params, _pose(inputs), sub)
+    return _started(model, params, key, touch, n, clear)
+
+
+def _started(model: Model, params: ControllerParams, key, touch: probe.Touch, n, clear) -> Trial:
+    """The trial after its first touch `touch`, sensed normals n (k, 3), the open hand
+    clear or not; `key` the sensing noise's from here on."""
     x = touch.at.x
     k = x.shape[0]
     fingers = machine.init(k, x.dtype)
@@ -247,12 +253,35 @@ def step(model: Model, params: ControllerParams, inputs: TrialInputs, s: Trial) 
     A trial that runs out of time ends TIMEOUT_CYCLING here; `result` tells a settled one
     (TIMEOUT_EQUILIBRIUM) from its contact history.
     """
-    x, n = s.at.x, s.at.n
+    command = _command(model, params, inputs, s)
+    touch, sensed = _probe(
+        model, params, _pose(inputs), s.at, command.dx, command.move, command.probe_key
+    )
+    return _advance(params, s, command, touch, sensed)
+
+
+class _Command(NamedTuple):
+    """What a control step asks of its probe."""
+
+    dx: jnp.ndarray  # (k, 3) each finger's displacement, m
+    move: jnp.ndarray  # (k,) bool the fingers that probe
+    states: tuple  # every controller's state after the law
+    key: jnp.ndarray  # PRNG key the trial carries on
+    probe_key: jnp.ndarray  # PRNG key of this probe's sensing noise
+
+
+def _command(model: Model, params: ControllerParams, inputs: TrialInputs, s: Trial) -> _Command:
+    """The controller's probe for the fingers of s."""
     plan, states, _ = control(model, params, inputs, s)
-    dx = machine.command(s.fingers, plan)
-    move = machine.active(s.fingers)
     key, sub = jax.random.split(s.key)
-    touch, sensed = _probe(model, params, _pose(inputs), s.at, dx, move, sub)
+    return _Command(machine.command(s.fingers, plan), machine.active(s.fingers), states, key, sub)
+
+
+def _advance(params: ControllerParams, s: Trial, command: _Command, touch, sensed) -> Trial:
+    """The trial after the probe `command` asked for gave `touch` and sensed normals
+    (k, 3): the state machine, the clock and the outcome."""
+    x, n = s.at.x, s.at.n
+    dx, move = command.dx, command.move
     n_new = jnp.where(touch.ok[:, None], sensed, n)
     fingers = machine.transition(s.fingers, machine.Event(touch.ok, dx), params)
     t = s.t + _elapsed(touch, move, params)
@@ -265,14 +294,14 @@ def step(model: Model, params: ControllerParams, inputs: TrialInputs, s: Trial) 
     new = Trial(
         at=touch.at._replace(n=n_new),
         fingers=fingers,
-        law=states,
+        law=command.states,
         x_prev=x,
         n_prev=n,
         t=t,
         probes=s.probes + 1,
         recoveries=s.recoveries + jnp.sum(move & ~touch.ok).astype(jnp.int32),
         outcome=outcome.astype(jnp.int32),
-        key=key,
+        key=command.key,
         history=s.history.at[s.probes % HISTORY].set(touch.at.x),
     )
     # A state that went non-finite is kept as it was before, marked, and never a success.
@@ -329,9 +358,99 @@ def finish(model: Model, params: ControllerParams, inputs: TrialInputs, s: Trial
 
 def simulate(model: Model, params: ControllerParams, inputs: TrialInputs) -> Result:
     """One whole trial, from the open hand to its outcome."""
+    if model.sensing == "physics":
+        return _simulate_physics(model, params, inputs)
     s = init(model, params, inputs)
     s = jax.lax.while_loop(running, lambda s: step(model, params, inputs, s), s)
     return finish(model, params, inputs, s)
+
+
+FIRST, PROBE, SETTLE, PUSH = 0, 1, 2, 3
+"""A physics trial's stages (`_simulate_physics`): the first touch, a probe, the hold's
+squeeze, then its pushes PUSH … PUSH + physics.PUSHES − 1; END after the last."""
+END = PUSH + physics.PUSHES
+
+
+class _Physics(NamedTuple):
+    """A physics trial between two motions."""
+
+    s: Trial
+    stage: jnp.ndarray  # () int32 the next motion's stage (FIRST … END)
+    squeezed: physics.mjx.Data  # the hold's squeeze, the object let go (after SETTLE)
+    held: jnp.ndarray  # () bool no push has moved the object past the tolerance yet
+
+
+def _simulate_physics(model: Model, params: ControllerParams, inputs: TrialInputs) -> Result:
+    """`init`, `step` until the end and `finish` in physics sensing, as one loop of
+    motions whose body steps MJX at one place (`physics.run`): each turn plans every
+    stage's motion, runs the stage's, and applies its outcome. MJX's step (a collision
+    function per object piece) is most of the program, so one call site compiles one
+    copy instead of one per motion; under `vmap` every stage's plan is computed each
+    turn (IK and the law, cheap beside a motion's steps)."""
+    phys = model.physics
+    pose = _pose(inputs)
+    key0, sub0 = jax.random.split(sensing.noise_key(inputs.seed))
+    opening = physics.opening(phys)
+    k = opening.x.shape[0]
+    clear = physics.open_clear(model, params, pose)
+    pick = lambda c, a, b: jax.tree.map(lambda u, v: jnp.where(c, u, v), a, b)  # noqa: E731
+
+    def turn(c: _Physics) -> _Physics:
+        s, stage = c.s, c.stage
+        first, probing = stage == FIRST, stage == PROBE
+        command = _command(model, params, inputs, s)
+        at = pick(first, opening, s.at)
+        move = jnp.where(first, True, command.move)
+        d = physics.rest(phys, pose, at.q)
+        settle = physics.settle_plan(phys, d, s.at)
+        plans = [
+            physics.first_plan(phys),
+            physics.probe_plan(phys, params, d, at, command.dx, move),
+            settle,
+            physics.push_plan(settle),
+        ]
+        plan = jax.tree.map(lambda *p: jnp.stack(p)[jnp.minimum(stage, PUSH)], *plans)
+        pushing = stage >= PUSH
+        start = pick(
+            pushing,
+            physics.pushed(phys, c.squeezed, physics.push(jnp.maximum(stage - PUSH, 0))),
+            d.replace(ctrl=plan.hold),
+        )
+        motion = physics.run(phys, params, start, plan)
+        touch = physics.touch(
+            model, params, pose, at, motion, move, jnp.where(first, sub0, command.probe_key)
+        )
+        after = pick(
+            first,
+            _started(model, params, key0, touch, touch.at.n, clear),
+            _advance(params, s, command, touch, touch.at.n),
+        )
+        s = pick(first | probing, after, s)
+        held = c.held & ~(pushing & (physics.moved(phys, motion.d, pose) >= physics.HOLD_TOLERANCE))
+        searched = jnp.where(running(s), PROBE, jnp.where(s.outcome == Outcome.DONE, SETTLE, END))
+        stage = jnp.select(
+            [first | probing, stage == SETTLE, held], [searched, PUSH, stage + 1], END
+        )
+        squeezed = pick(pushing, c.squeezed, physics.released(phys, motion.d, start))
+        return _Physics(s=s, stage=stage.astype(jnp.int32), squeezed=squeezed, held=held)
+
+    # Before the first touch the trial is a placeholder of the right shapes.
+    none = probe.Touch(
+        ok=jnp.zeros(k, bool),
+        at=opening,
+        path=jnp.zeros(k, opening.x.dtype),
+        reach_failed=jnp.zeros(k, bool),
+        time=jnp.zeros((), opening.x.dtype),
+    )
+    c = _Physics(
+        s=_started(model, params, key0, none, opening.n, clear),
+        stage=jnp.int32(FIRST),
+        squeezed=physics.mjx.make_data(phys.model),
+        held=jnp.asarray(True),
+    )
+    c = jax.lax.while_loop(lambda c: c.stage < END, turn, c)
+    res = result(inputs, c.s)
+    return res._replace(held=c.held & (res.outcome == Outcome.DONE))
 
 
 def batch(model: Model, params: ControllerParams, inputs: TrialInputs) -> Result:

@@ -175,7 +175,7 @@ def main() -> int:
     if args.against:
         for obj in args.objects:
             new, old = runs["this tree", obj], runs[args.against, obj]
-            ratio = lambda k: new[k] / old[k]  # noqa: E731
+            ratio = lambda k, new=new, old=old: new[k] / old[k]  # noqa: E731
             tot = sum(new[p] for p in PARTS) / sum(old[p] for p in PARTS)
             print(
                 f"{obj}: this tree / {args.against}: lower {ratio('lower_s'):.2f}, compile "

@@ -55,6 +55,18 @@ at this timestep. Measured (`bench/physics_servo.py`): the unit press pushes wit
 MuJoCo's default 0.02 s."""
 SOLVER_ITERATIONS = 8
 """Newton iterations of the constraint solver: a few contacts need few."""
+CONDIM = 4
+"""Each fingertip contact is a soft finger (normal force, two of friction, torsion about
+the normal): the contact `hgjax.trial.physics.contact_from_wrench` reads. With point
+contacts (3) a two-finger grasp cannot resist a moment about the line through its
+contacts, and a box pinched a few millimetres off its centre swings about that line
+under a push at its centre (`hgjax.trial.physics.hold`)."""
+IMPRATIO = 10.0
+"""Friction's constraint impedance over the normal's, with elliptic cones: MuJoCo's
+advice against slip in grasping ("impratio", MuJoCo's XML reference). At the default 1
+the squeezed box crept 2-3 mm in 0.4 s under the hold test's 0.5 N push, a third of
+what friction could bear; at 10 it moves 0.2-0.4 mm and stops
+(`bench/physics_hold.py`)."""
 
 CONTACT_BIT = 2
 """A fingertip's contype and a piece's conaffinity: they meet, and nothing else does
@@ -77,7 +89,7 @@ def hand_spec() -> mujoco.MjSpec:
             size=[TIP_RADIUS, 0, 0],
             contype=CONTACT_BIT,
             conaffinity=0,
-            condim=3,
+            condim=CONDIM,
             solref=[CONTACT_TIME, 1.0],
             material="skin",
         )
@@ -129,6 +141,8 @@ def physics_model(pieces, *, max_contact_points: int = 8) -> mujoco.MjModel:
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.iterations = SOLVER_ITERATIONS
     spec.option.ls_iterations = SOLVER_ITERATIONS
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.impratio = IMPRATIO
     for joint in spec.joints:
         spec.add_actuator(
             name=joint.name,
@@ -153,7 +167,7 @@ def physics_model(pieces, *, max_contact_points: int = 8) -> mujoco.MjModel:
             material="object",
             contype=0,
             conaffinity=CONTACT_BIT,
-            condim=3,
+            condim=CONDIM,
         )
     spec.add_numeric(name="max_contact_points", data=[float(max_contact_points)])
     return spec.compile()

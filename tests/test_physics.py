@@ -269,3 +269,39 @@ def test_physics_trial_matches_its_geometric_twin():
     assert np.all(np.asarray(geo.outcome) == Outcome.DONE)
     np.testing.assert_array_equal(np.asarray(phy.outcome), np.asarray(geo.outcome))
     assert np.all(np.asarray(phy.held))
+
+
+# ------------------------------------------------------------------ the hold test
+
+
+def _box_model(friction):
+    """The box's physics Model with every contact's sliding friction `friction` (and
+    torsional friction scaled with it from MuJoCo's default 0.005 m)."""
+    mj = scene.physics_model([trimesh.creation.box(extents=(BOX,) * 3).vertices])
+    mj.geom_friction[:, 0] = friction
+    mj.geom_friction[:, 1] = 0.005 * friction
+    model, _ = _physics_model(trimesh.creation.box(extents=(BOX,) * 3))
+    return Model(
+        hand=model.hand, objects=model.objects, sensing="physics", physics=physics.make_physics(mj)
+    )
+
+
+def test_a_box_pinched_across_parallel_faces_holds_and_a_slippery_one_does_not():
+    """The first touch of a box tilted 4° about y, as quick-physics's cube trials are:
+    the fingertips close on a line 4.5 mm off the box's centre. With friction μ = 1 the
+    squeeze (two fingers of ~0.92 N) can bear 1.8 N along the faces and the soft
+    fingers' torsion the push's moment about the contacts' line, so the 0.5 N pushes
+    must not move it (held); at μ = 0.05 friction bears 0.09 N, under the 0.5 N pushes
+    along the faces, so the box must slide out (not held). Coulomb's bound decides each
+    case by a factor of 3.6 or more, far from the tolerance's compliance."""
+    rot = Rotation.from_rotvec([0.0, np.radians(4.0), 0.0])
+    pose = Pose(rot=jnp.asarray(rot.as_matrix()), pos=jnp.zeros(3), obj=jnp.int32(0))
+    first, hold = jax.jit(physics.first_touch), jax.jit(physics.hold)
+    held = {}
+    for friction in (1.0, 0.05):
+        model = _box_model(friction)
+        touch, clear = first(model, PARAMS, pose)
+        assert bool(clear) and np.all(touch.ok)
+        assert np.all(np.abs(np.asarray(touch.at.x)[:, 2]) > 0.003)  # off the centre
+        held[friction] = bool(hold(model, PARAMS, pose, touch.at))
+    assert held == {1.0: True, 0.05: False}

@@ -55,7 +55,9 @@ the press is within 1e-3 of its final force in 21 steps (`bench/physics_servo.py
 guarded move arrives moving, so twice that."""
 HOLD_FORCE = 0.5
 """N on the released object, along each of ±x, ±y, ±z in turn, for the hold test: half
-the unit squeeze, so friction (μ = 1) between two fingers could bear it four times."""
+the unit squeeze, so friction (μ = 1) between two fingers could bear it four times, and
+their torsion (`scenes.physics.CONDIM`) its moment about the contacts' line when that
+line misses the object's centre by a few millimetres."""
 HOLD_STEPS = 100
 """Steps the disturbance acts (0.4 s): a free object under it would move 0.3 m."""
 TINY2 = 1e-30

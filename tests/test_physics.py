@@ -305,3 +305,45 @@ def test_a_box_pinched_across_parallel_faces_holds_and_a_slippery_one_does_not()
         assert np.all(np.abs(np.asarray(touch.at.x)[:, 2]) > 0.003)  # off the centre
         held[friction] = bool(hold(model, PARAMS, pose, touch.at))
     assert held == {1.0: True, 0.05: False}
+
+
+# ------------------------------------------------------------------ sensor noise
+
+
+@pytest.mark.parametrize("force_noise, torque_noise", [(0.02, 0.0), (0.0, 1e-4), (0.02, 1e-4)])
+def test_sensor_noise_tilts_the_sensed_normal_by_its_stated_size(force_noise, torque_noise):
+    """A 1 N push along the object's normal through the fingertip's centre, read through
+    load cells with Gaussian noise of std σ_F on each force component and σ_τ on each
+    torque component: to first order the sensed normal tilts about each tangential axis
+    by σ_F / |F| (the force's direction) and σ_τ / (r |F|) (the moment moves the line of
+    action across the sphere), independently, so by √(σ_F²/|F|² + σ_τ²/(r|F|)²) rad per
+    axis; the normal's own component is unbiased to second order. Measured over 4,000
+    draws: the per-axis spread within 5% of that (sampling error 1.6%, the first
+    order's neglect ~1e-3), and no mean tilt beyond 4 standard errors."""
+    mj = scene.physics_model([trimesh.creation.box(extents=(BOX,) * 3).vertices])
+    phys = physics.make_physics(mj, force_noise=force_noise, torque_noise=torque_noise)
+    n = np.array([0.6, 0.0, 0.8])
+    f = 1.0
+    sensordata = np.zeros(mj.nsensordata)
+    for adr in np.asarray(phys.force_adr):
+        sensordata[adr : adr + 3] = -f * n  # the tip passes the link the object's push
+    d = type(
+        "Data",
+        (),
+        dict(
+            site_xmat=jnp.broadcast_to(jnp.eye(3), (mj.nsite, 3, 3)),
+            site_xpos=jnp.zeros((mj.nsite, 3)),
+            sensordata=jnp.asarray(sensordata),
+        ),
+    )
+    keys = jax.random.split(jax.random.key(7), 4000)
+    _, sensed = jax.jit(jax.vmap(lambda key: physics._sensed(phys, d, key)))(keys)
+    sensed = np.asarray(sensed)[:, 0]  # (draws, 3), the first finger's
+    t1 = np.array([0.0, 1.0, 0.0])
+    t2 = np.cross(n, t1)
+    expected = np.hypot(force_noise / f, torque_noise / (scene.TIP_RADIUS * f))
+    for t in (t1, t2):
+        tilt = sensed @ t
+        assert abs(np.std(tilt) / expected - 1) < 0.05, (np.std(tilt), expected)
+        assert abs(np.mean(tilt)) < 4 * expected / np.sqrt(len(tilt))
+    np.testing.assert_allclose(np.linalg.norm(sensed, axis=1), 1.0, atol=1e-12)

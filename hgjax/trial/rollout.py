@@ -434,18 +434,21 @@ def _simulate_physics(model: Model, params: ControllerParams, inputs: TrialInput
         squeezed = pick(pushing, c.squeezed, physics.released(phys, motion.d, start))
         return _Physics(s=s, stage=stage.astype(jnp.int32), squeezed=squeezed, held=held)
 
-    # Before the first touch the trial is a placeholder of the right shapes.
+    # Before the first touch the trial is a placeholder of the shapes and dtypes a touch
+    # gives: contacts in the promotion of the open hand's and MJX's, MJX's time.
+    blank = physics.mjx.make_data(phys.model)
+    real = jnp.result_type(opening.x, blank.site_xpos)
     none = probe.Touch(
         ok=jnp.zeros(k, bool),
-        at=opening,
-        path=jnp.zeros(k, opening.x.dtype),
+        at=opening._replace(x=opening.x.astype(real), n=opening.n.astype(real)),
+        path=jnp.zeros(k, real),
         reach_failed=jnp.zeros(k, bool),
-        time=jnp.zeros((), opening.x.dtype),
+        time=jnp.int32(0) * phys.model.opt.timestep,
     )
     c = _Physics(
-        s=_started(model, params, key0, none, opening.n, clear),
+        s=_started(model, params, key0, none, none.at.n, clear),
         stage=jnp.int32(FIRST),
-        squeezed=physics.mjx.make_data(phys.model),
+        squeezed=blank,
         held=jnp.asarray(True),
     )
     c = jax.lax.while_loop(lambda c: c.stage < END, turn, c)

@@ -87,6 +87,12 @@ def cmd_run(args) -> int:
     if args.profile:
         profile.start()
     profile.add("import", profile.since_import())  # so far: what the parser imported
+    started = None
+    if args.out is not None and not (args.plan or args.distributed):
+        with profile.part("import"):
+            from hgjax.host import warm  # JAX alone
+        # What an earlier run kept: the first chunk runs during the imports and the sweep.
+        started = warm.start(Path(args.sweep), args.chunk_size, args.lanes, Path(args.out))
     with profile.part("import"):
         from hgjax.host.sweep import load_sweep, plan
     with profile.part("sweep"):
@@ -135,14 +141,15 @@ def cmd_run(args) -> int:
             progress=not args.no_progress,
             process=process,
             report=reports and not pictures,
+            started=started,
         )
         if pictures:  # the typical trials' pictures first: the report links them
             _pictures_and_report(out, sweep, workers, t_start)
     if process[0] == 0:
         report = "" if args.no_report else f" and {out / 'report.md'}"
         print(f"wrote {out / 'trials.parquet'}{report}")
-    if profile.enabled():
-        print(profile.table(total=profile.since_import()), flush=True)
+    if profile.enabled():  # on stderr, as `hgjax report --profile`: stdout says what was done
+        print(profile.table(total=profile.since_import()), file=sys.stderr, flush=True)
     return 0
 
 

@@ -14,6 +14,8 @@ import time
 
 _parts: dict[str, float] | None = {} if os.environ.get("HGJAX_PROFILE") == "1" else None
 _marks: dict[str, float] = {}
+_before: dict[str, float] | None = None
+"""The parts as they stood at the first mark (`mark`): what came before it."""
 _t0 = time.perf_counter()
 
 
@@ -50,9 +52,18 @@ def add(name: str, seconds: float) -> None:
 
 def mark(name: str) -> None:
     """Note the moment `name` happened, as seconds since this module was imported
-    (the first one of that name is kept)."""
+    (the first one of that name is kept). At the first mark of all, the parts so far are
+    kept too: the table shows how much of each came before it (`before`)."""
+    global _before
     if _parts is not None:
         _marks.setdefault(name, since_import())
+        if _before is None:
+            _before = dict(_parts)
+
+
+def before() -> dict[str, float]:
+    """The parts as they stood at the first mark: name -> seconds (empty before one)."""
+    return dict(_before or {}) if _parts is not None else {}
 
 
 def parts() -> dict[str, float]:
@@ -72,10 +83,21 @@ def marks() -> dict[str, float]:
 
 def table(total: float | None = None) -> str:
     """The parts as an aligned table, sub-parts indented under their parents, then the
-    moments noted (`name at`) and the total wall time, when given."""
-    rows = [("  " * name.count("/") + name.rsplit("/", 1)[-1], s) for name, s in parts().items()]
-    rows += [(f"{name} at", s) for name, s in marks().items()]
+    moments noted (`name at`) and the total wall time, when given. Once a moment was
+    noted, a second column says how much of each part came before the first one
+    (`before`: the work on the way to the first trial, where a run marks it)."""
+    early = before()
+    first = next(iter(marks()), None)
+    rows = [
+        ("  " * name.count("/") + name.rsplit("/", 1)[-1], s, early.get(name, 0.0))
+        for name, s in parts().items()
+    ]
+    rows += [(f"{name} at", s, None) for name, s in marks().items()]
     if total is not None:
-        rows.append(("total", total))
+        rows.append(("total", total, None))
     width = max((len(r[0]) for r in rows), default=0)
-    return "\n".join(f"{label:<{width}}  {s:8.3f} s" for label, s in rows)
+    lines = [f"{'':<{width}}  {'all':>8}    {'before ' + first:>14}"] if _before else []
+    for label, s, e in rows:
+        end = f"  {e:8.3f} s" if _before is not None and e is not None else ""
+        lines.append(f"{label:<{width}}  {s:8.3f} s{end}")
+    return "\n".join(lines)

@@ -4,6 +4,7 @@ another process. (A run that loads its program: tests/test_runner.py.)"""
 
 import ast
 import json
+import os
 import subprocess
 import sys
 import types
@@ -13,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from hgjax.host import program, program_cache
+from hgjax.host import program, program_cache, warm
 from hgjax.host.columns import trial_inputs
 from hgjax.host.sweep import expand, parse_sweep
 from hgjax.trial import laws
@@ -239,3 +240,109 @@ def test_hgjax_cache_says_where_and_clears_only_its_own(tmp_path, monkeypatch, c
     assert main(["cache", "clear"]) == 0
     assert "removed 3 files" in capsys.readouterr().out
     assert sorted(p.name for p in tmp_path.rglob("*") if p.is_file()) == ["notes.txt"]
+
+
+# The warm start (`warm`): the first chunk's arguments kept beside the program.
+
+
+def test_the_warm_key_misses_on_each_of_its_parts(monkeypatch):
+    devices = jax.local_devices()
+    base = warm.key(SWEEP, None, None, devices)
+    assert warm.key(SWEEP, None, None, devices) == base
+    client = types.SimpleNamespace(platform_version=devices[0].client.platform_version)
+    other = [types.SimpleNamespace(platform="cpu", device_kind="other", client=client)]
+    changed = {
+        "sweep": warm.key(SWEEP.replace("seed = 1", "seed = 2"), None, None, devices),
+        "chunk size": warm.key(SWEEP, 3, None, devices),
+        "lanes": warm.key(SWEEP, None, 2, devices),
+        "device kind": warm.key(SWEEP, None, None, other),
+        "device count": warm.key(SWEEP, None, None, devices * 2),
+    }
+    with jax.enable_x64(not jax.config.jax_enable_x64):
+        changed["config"] = warm.key(SWEEP, None, None, devices)
+    monkeypatch.setattr(os, "cpu_count", lambda: 64)
+    changed["cores"] = warm.key(SWEEP, None, None, devices)
+    monkeypatch.undo()
+    monkeypatch.setattr(warm, "sources_digest", lambda: "edited")
+    changed["sources"] = warm.key(SWEEP, None, None, devices)
+    monkeypatch.undo()
+    seen = {}
+    monkeypatch.setattr(program_cache, "_version", lambda name: seen.setdefault(name, "0.0.0"))
+    changed["versions"] = warm.key(SWEEP, None, None, devices)
+    assert {"trimesh", "scipy", "pandas", "jax", "mujoco-mjx"} <= set(seen)
+    assert [name for name, k in changed.items() if k == base] == []
+
+
+def test_the_warm_sources_are_every_file_of_hgjax_and_scenes(tmp_path, monkeypatch):
+    for name in ("hgjax/host/sweep.py", "hgjax/analysis/report.py", "scenes/hand.xml"):
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_text("1\n")
+    (tmp_path / "hgjax/__pycache__").mkdir()
+    (tmp_path / "hgjax/__pycache__/x.pyc").write_bytes(b"\0")
+    (tmp_path / "tests").mkdir()
+    (tmp_path / "tests/test_x.py").write_text("1\n")
+    monkeypatch.setattr(program_cache, "ROOT", tmp_path)
+    digest = warm.sources_digest.__wrapped__
+    first = digest()
+    for name in ("hgjax/host/sweep.py", "hgjax/analysis/report.py", "scenes/hand.xml"):
+        (tmp_path / name).write_text("2\n")
+        assert digest() != first, name
+        (tmp_path / name).write_text("1\n")
+    (tmp_path / "hgjax/__pycache__/x.pyc").write_bytes(b"\1")
+    (tmp_path / "tests/test_x.py").write_text("2\n")
+    assert digest() == first
+
+
+def test_only_built_in_objects_and_controllers_on_one_device_are_kept():
+    one, builtin = jax.local_devices()[:1], ["convex", "switching"]
+    assert warm.keepable(["sphere", "concave_cube(rim_mm=25)"], builtin, builtin, one, (0, 1))
+    assert not warm.keepable(["sphere", "meshes/part.stl"], builtin, builtin, one, (0, 1))
+    mine = [*builtin, "mylab.laws:hysteresis"]
+    assert not warm.keepable(["sphere"], mine, builtin, one, (0, 1))
+    assert not warm.keepable(["sphere"], builtin, builtin, one * 2, (0, 1))
+    assert not warm.keepable(["sphere"], builtin, builtin, one, (0, 2))
+
+
+class _Program(types.SimpleNamespace):
+    key, size, lanes = "p", 4, None
+
+
+def test_kept_arguments_come_back_as_given(tmp_path, monkeypatch):
+    """Arrays with their dtypes and bytes, Python's numbers as the same type and value
+    (weakly typed to JAX, as the run passed them)."""
+    monkeypatch.setenv("HGJAX_CACHE", str(tmp_path))
+    model = {"v": np.arange(6, dtype=np.float32).reshape(2, 3), "i": np.int32(3)}
+    args = (model, (0.1, 7, True), jnp.asarray([1.5, 2.5], jnp.float32))
+    warm.save("k", _Program(), args, model, (5, 8), 2048)
+    info, leaves = warm.load("k")
+    assert info["program"] == "p" and info["models"] == 2 and info["first"] == [5, 8]
+    assert (info["batch"], info["lanes"], info["triangles"]) == (4, None, 2048)
+    for got, want in zip(leaves, jax.tree.leaves(args), strict=True):
+        if isinstance(want, (float, int, bool)):
+            assert type(got) is type(want) and got == want
+            assert jax.typeof(got).weak_type == jax.typeof(want).weak_type
+        else:
+            assert got.dtype == np.asarray(want).dtype
+            assert got.tobytes() == np.asarray(want).tobytes()
+
+
+def test_weak_arrays_are_not_kept_and_a_bad_file_is_a_miss(tmp_path, monkeypatch):
+    monkeypatch.setenv("HGJAX_CACHE", str(tmp_path))
+    weak = jnp.asarray(1.0) + 1  # a weakly typed array would come back strong
+    assert jax.typeof(weak).weak_type
+    warm.save("w", _Program(), (np.zeros(2), weak), np.zeros(2), (0, 1), 8)
+    assert not warm.path("w").exists() and warm.load("w") is None
+    warm.path("bad").parent.mkdir(parents=True)
+    warm.path("bad").write_bytes(b"PK\x03\x04 not an archive")
+    assert warm.load("bad") is None
+
+
+def test_no_warm_start_into_a_directory_with_finished_chunks(tmp_path):
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(SWEEP)
+    (tmp_path / "run/chunks").mkdir(parents=True)
+    (tmp_path / "run/chunks/0000000-0000003.parquet").write_bytes(b"")
+    assert warm.start(sweep, None, None, tmp_path / "run") is None
+    (tmp_path / "file").write_text("")
+    assert warm.start(sweep, None, None, tmp_path / "file") is None
+    assert warm.start(tmp_path / "absent.toml", None, None, tmp_path / "new") is None

@@ -17,7 +17,6 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from hgjax import profile
-from hgjax.files import cache_dir
 from hgjax.host import program_cache
 from hgjax.trial import pool, rollout
 from hgjax.trial.kinematics import make_hand
@@ -112,11 +111,7 @@ def chunk_size(devices, wanted: int | None, trials: int) -> int:
     return -(-size // len(devices)) * len(devices)
 
 
-def enable_compilation_cache() -> None:
-    """Keep compiled programs on disk (`cache_dir()/xla`): a rerun or a resumed run of
-    the same shapes loads its program instead of compiling it again."""
-    jax.config.update("jax_compilation_cache_dir", str(cache_dir() / "xla"))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+enable_compilation_cache = program_cache.enable_compilation_cache
 
 
 def batch_function(devices: list, lanes: int | None = None):
@@ -171,9 +166,6 @@ def batch_function(devices: list, lanes: int | None = None):
     return jax.jit(sharded), place
 
 
-jax.export.register_namedtuple_serialization(rollout.Result, serialized_name="hgjax.Result")
-
-
 class Program:
     """One compiled batched trial for a model and a batch size (compile timed apart).
 
@@ -183,6 +175,10 @@ class Program:
       served by the compilation cache (`enable_compilation_cache`). A program the cache
       cannot key (a user's controller) is traced, lowered and compiled every time, as
       every program is without `disk` (`hgjax bench`, which measures the compile).
+    `key` is its key in the cache (None: not kept). The executable runs over the flat
+    leaves of (model, params, inputs, count) and returns the `rollout.Result`'s fields
+    as a dict, which needs no serialisation of hgjax's types (`warm.start` loads it
+    without importing the trial).
     """
 
     def __init__(self, devices, model, params, inputs, lanes: int | None = None, disk: bool = True):
@@ -195,25 +191,43 @@ class Program:
         args = self.place(model, params, inputs, jnp.int32(self.size))
         leaves, tree = jax.tree.flatten(args)
         # Over the flat leaves: what jax.export keeps must not hold the model's functions.
-        flat = jax.jit(lambda *leaves: fn(*tree.unflatten(leaves)))
+        flat = jax.jit(lambda *leaves: fn(*tree.unflatten(leaves))._asdict())
         with profile.part("trace"):  # or find the kept program
-            key = program_cache.key(devices, lanes, args) if disk else None
-            exported = None if key is None else program_cache.load(key)
+            self.key = program_cache.key(devices, lanes, args) if disk else None
+            exported = None if self.key is None else program_cache.load(self.key)
             self.cached = exported is not None
             traced = None if self.cached else flat.trace(*leaves)
-        with profile.part("lower"):
-            if key is None:
+        if self.key is None:
+            with profile.part("lower"):
                 lowered = traced.lower()
-            else:
-                if exported is None:  # export reuses the trace above
-                    exported = program_cache.save(key, jax.export.export(flat)(*leaves))
-                lowered = jax.jit(exported.call).trace(*leaves).lower()
-        with profile.part("compile"):
-            self.compiled = lowered.compile()
+            with profile.part("compile"):
+                self.compiled = lowered.compile()
+        else:
+            if exported is None:
+                with profile.part("lower"):  # export reuses the trace above
+                    exported = program_cache.save(self.key, jax.export.export(flat)(*leaves))
+            self.compiled = program_cache.compile(exported, leaves)
         self.compile_s = time.perf_counter() - t0
 
+    @classmethod
+    def started(cls, started) -> Program:
+        """The program a warm start loaded and compiled (`warm.Started`), on one device."""
+        self = cls.__new__(cls)
+        self.size = int(started.meta["batch"])
+        self.lanes = started.meta["lanes"]
+        self.place = lambda *args: args
+        self.key, self.cached = started.program_key, True
+        self.compiled, self.compile_s = started.compiled, started.compile_s
+        return self
+
     def __call__(self, model, params, inputs, count: int | None = None) -> rollout.Result:
-        """Results of the chunk `inputs`, whose first `count` trials are real (default all)."""
+        """Results of the chunk `inputs`, whose first `count` trials are real (default all).
+        `model` may be the model's flat leaves (`warm.Started.model`)."""
         count = jnp.int32(self.size if count is None else count)
         leaves = jax.tree.leaves(self.place(model, params, inputs, count))
-        return jax.block_until_ready(self.compiled(*leaves))
+        return result(self.compiled(*leaves))
+
+
+def result(outputs: dict) -> rollout.Result:
+    """The program's outputs (a dict of `rollout.Result`'s fields) as a Result, once ready."""
+    return rollout.Result(**jax.block_until_ready(outputs))

@@ -29,6 +29,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from hgjax import profile
 from hgjax.files import atomic_write, cache_dir
 
 PROGRAMS = "programs"
@@ -128,14 +129,9 @@ def key_parts(devices, lanes: int | None, args) -> dict:
     leaves, tree = jax.tree.flatten(args)
     return {
         "sources": sources_digest(),
-        "versions": {name: _version(name) for name in PACKAGES} | {"python": sys.version},
-        "config": {name: str(getattr(jax.config, name)) for name in CONFIG},
-        "backend": {
-            "platform": devices[0].platform,
-            "platform_version": devices[0].client.platform_version,
-            "devices": [d.device_kind for d in devices],
-            "processes": jax.process_count(),
-        },
+        "versions": versions(PACKAGES),
+        "config": config(),
+        "backend": backend(devices),
         "lanes": lanes,
         "structure": structure(tree, sources),
         "arguments": [_aval(leaf) for leaf in leaves],
@@ -149,6 +145,31 @@ def key(devices, lanes: int | None, args) -> str | None:
         parts = key_parts(devices, lanes, args)
     except Unkeyable:
         return None
+    return hashed(parts)
+
+
+def versions(packages) -> dict[str, str]:
+    """The installed versions of `packages` (distribution names), and Python's."""
+    return {name: _version(name) for name in packages} | {"python": sys.version}
+
+
+def config() -> dict[str, str]:
+    """JAX's settings of `CONFIG`, as text."""
+    return {name: str(getattr(jax.config, name)) for name in CONFIG}
+
+
+def backend(devices) -> dict:
+    """What of `devices` (and of the processes beside this one) a program is made for."""
+    return {
+        "platform": devices[0].platform,
+        "platform_version": devices[0].client.platform_version,
+        "devices": [d.device_kind for d in devices],
+        "processes": jax.process_count(),
+    }
+
+
+def hashed(parts: dict) -> str:
+    """sha256 of `parts` as sorted JSON."""
     return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
 
 
@@ -192,3 +213,20 @@ def save(key: str, exported: jax.export.Exported) -> jax.export.Exported:
     except OSError as exc:
         warnings.warn(f"hgjax: cannot write program cache {path(key)}: {exc}", stacklevel=2)
     return jax.export.deserialize(blob)
+
+
+def enable_compilation_cache() -> None:
+    """Keep compiled programs on disk (`cache_dir()/xla`): a rerun or a resumed run of
+    the same shapes loads its program instead of compiling it again."""
+    jax.config.update("jax_compilation_cache_dir", str(cache_dir() / "xla"))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+def compile(exported: jax.export.Exported, leaves) -> jax.stages.Compiled:
+    """The executable of `exported` for flat arguments like `leaves`: the call around it
+    lowered ("lower"), then XLA's compile ("compile"), which the compilation cache
+    serves when it holds that program (`enable_compilation_cache`)."""
+    with profile.part("lower"):
+        lowered = jax.jit(exported.call).trace(*leaves).lower()
+    with profile.part("compile"):
+        return lowered.compile()

@@ -12,18 +12,22 @@ count and resumption change nothing in the table.
 
 from __future__ import annotations
 
+import functools
 import time
 from functools import partial
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
 from hgjax import profile
-from hgjax.host import checks, columns, controllers, program, rundir
+from hgjax.host import checks, columns, controllers, program, rundir, warm
 from hgjax.host.sweep import Sweep
+from hgjax.names import CONTROLLERS
 from hgjax.trial import rollout
+from hgjax.trial.model import Model
 from hgjax.trial.params import ControllerParams
 
 
@@ -35,6 +39,7 @@ def run_sweep(
     process: tuple[int, int] = (0, 1),
     report: bool = True,
     lanes: int | None = None,
+    started: warm.Started | None = None,
 ) -> Path:
     """Run every trial of `sweep` that `out` lacks, then write the table and report.
 
@@ -48,16 +53,25 @@ def run_sweep(
         directory (multi-host); each runs every count-th chunk.
       report: write summary, statistics, figures and report.md at the end.
       lanes: lanes of the lane pool that steps each chunk (default: `default_lanes`).
+      started: the first chunk, dispatched by `warm.start` from what an earlier run of
+        this sweep, `chunk_size` and `lanes` kept; a run that keeps its start (a fresh
+        run directory, `warm.keepable`) keeps it for the next.
 
     Raises:
       UserError: the sweep cannot run (`checks`), or `out` holds another run.
     """
     t_start = time.perf_counter()
     program.enable_compilation_cache()
+    if started is not None and started.text != sweep.text:
+        started = None  # the file changed since: its chunk is not this sweep's
     with profile.part("sweep"):
         trials = checks.trials_of(sweep)
-    with profile.part("mesh build"):
-        scenes = checks.scenes_of(sweep, trials)
+    # A warm start's chunk ran a sweep whose checks passed; a group it has no model of
+    # builds its scenes when it comes to it.
+    scenes = functools.cache(partial(checks.scenes_of, sweep, trials))
+    if started is None:
+        with profile.part("mesh build"):
+            scenes()
     out = rundir.claim(out, sweep)  # the first write: the checks have passed
     done = rundir.finished_ids(out)
     with profile.part("backend"):
@@ -78,15 +92,28 @@ def run_sweep(
         for rows, params in cut_chunks(sweep, group_rows, sizes[g])
     ]
     mine = [c for c in chunks[index::count] if not set(c[1]["trial_id"]) <= done]
-    compiled, models = {}, {}
+    specs = dict.fromkeys(trials["object_spec"])
+    keep = not done and warm.keepable(specs, names, CONTROLLERS, devices, process)
+    if started is not None and not (keep and _ids(mine[0][1]) == started.first):
+        started = None  # begun from another sweep's arguments: run it again the long way
+    compiled, models, padded = {}, {}, {}
     with _progress(sweep, sum(len(rows) for _, rows, _ in mine), progress) as bar:
-        for g, rows, params in mine:
+        for i, (g, rows, params) in enumerate(mine):
             coacd = groups[g][0]
+            if i == 0 and started is not None:
+                models[g], padded[g] = started.model, started.meta["triangles"]
+                compiled[g] = program.Program.started(started)
+                with profile.part("trials"):
+                    res = program.result(started.outputs)
+                rundir.write_chunk(out, rows.assign(**columns.result_columns(res, len(rows))))
+                bar.update(len(rows))
+                continue
             if g not in models:
+                with profile.part("mesh build"):
+                    built = [scenes()[k] for k in keys[g]]
                 with profile.part("model"):
-                    models[g] = program.make_model(
-                        devices, [scenes[k] for k in keys[g]], controllers=laws, coacd=coacd
-                    )
+                    models[g] = program.make_model(devices, built, controllers=laws, coacd=coacd)
+                padded[g] = int(models[g].objects.v0.shape[1])
             inputs = columns.trial_inputs(rows, sizes[g], keys[g], controllers=names)
             if g not in compiled:
                 bar.set_postfix_str("compiling")
@@ -96,6 +123,10 @@ def run_sweep(
                 bar.set_postfix_str(f"compiled in {compiled[g].compile_s:.1f} s")
                 if len(compiled) == 1:
                     profile.mark("first trial")
+                if i == 0 and keep and compiled[g].key is not None:  # for the next run
+                    kept = compiled[g].place(models[g], params, inputs, jnp.int32(len(rows)))
+                    start_key = warm.key(sweep.text, chunk_size, lanes, devices)
+                    warm.save(start_key, compiled[g], kept, models[g], _ids(rows), padded[g])
             with profile.part("trials"):
                 res = compiled[g](models[g], params, inputs, len(rows))
             rundir.write_chunk(out, rows.assign(**columns.result_columns(res, len(rows))))
@@ -106,15 +137,14 @@ def run_sweep(
     rundir.write_table(out, table)
     ran = int((~trials["trial_id"].isin(done)).sum())
     info = rundir.write_info(
-        out, **_info(t_start, len(trials), ran, max(sizes), compiled, models, devices)
+        out, **_info(t_start, len(trials), ran, max(sizes), compiled, padded, devices)
     )
     if sweep.record and groups and groups[0][0] is None:  # physics trials keep no records yet
-        # The geometric program's model, built again only when this process ran none of it.
-        model = (
-            models[0]
-            if 0 in models
-            else program.make_model(devices, [scenes[k] for k in keys[0]], controllers=laws)
-        )
+        # The geometric program's model, built again only when this process has none
+        # (it ran none of it, or a warm start gave it the model's arrays alone).
+        model = models.get(0)
+        if not isinstance(model, Model):
+            model = program.make_model(devices, [scenes()[k] for k in keys[0]], controllers=laws)
         write_records(out, sweep, groups[0][1], model, keys[0], names)
     if report:
         _report(out, t_start, info["compile_s"], len(trials))
@@ -163,9 +193,15 @@ def cut_chunks(sweep: Sweep, trials: pd.DataFrame, size: int):
     return chunks
 
 
-def _info(t_start, n_trials, n_run, size, compiled, models, devices) -> dict:
-    """What `run.json` says of the run, before the versions. `compiled`, `models`: this
-    process's `program.Program`s and models by group (none when every trial was done)."""
+def _ids(rows: pd.DataFrame) -> tuple[int, int]:
+    """A chunk's first and last trial ids."""
+    return int(rows["trial_id"].iloc[0]), int(rows["trial_id"].iloc[-1])
+
+
+def _info(t_start, n_trials, n_run, size, compiled, padded, devices) -> dict:
+    """What `run.json` says of the run, before the versions. `compiled`, `padded`: this
+    process's `program.Program`s and their models' padded triangle counts by group (none
+    when every trial was done)."""
     programs = list(compiled.values())
     return {
         "trials": n_trials,
@@ -175,9 +211,7 @@ def _info(t_start, n_trials, n_run, size, compiled, models, devices) -> dict:
         "program_cached": all(p.cached for p in programs) if programs else None,
         "batch": size,
         "lanes": programs[0].lanes if programs else None,
-        "triangles_padded": max(
-            (int(m.objects.v0.shape[1]) for m in models.values()), default=None
-        ),
+        "triangles_padded": max(padded.values(), default=None),
         "device": f"{len(devices)} x {devices[0].device_kind}",
         "devices": len(devices),
     }

@@ -1,18 +1,25 @@
-"""A run's start, cold and warm: `hgjax run SWEEP --profile` in two fresh processes, the
-first with an empty cache, the second with the cache the first filled, side by side.
+"""A run's start, cold and warm: `hgjax run SWEEP --profile` in fresh processes, the first
+with an empty cache, the second with the cache the first filled, side by side; with
+`--against REV`, the same two runs of that revision (exported by `git archive`, with a
+cache of its own) beside them, and the ratio of the warm starts.
 
 Prints each run's split (`hgjax run --profile`: import, sweep, mesh build, trace, lower,
-XLA compile, trials, pictures, report), the warm run's share of each part, and when the
-first trial started: seconds after hgjax's import (about the process's start) and after
-the imports. Then checks that both runs wrote the same trials.parquet, byte for byte.
-The wall column is measured from outside, from the process's spawn to its exit.
+XLA compile, trials, pictures, report), for the working tree's warm run also how much of
+each part came before its first trial, and when the first trial started: seconds after
+hgjax's import (about the process's start) and after the imports. The wall is measured
+from outside, from the process's spawn to its exit; the load average (1 min) is read
+before each run. Then checks that the cold and the warm run wrote the same
+trials.parquet, byte for byte (and, with --against, that both revisions did).
 
-Usage: python bench/startup.py SWEEP [hgjax run flags, e.g. --no-report --no-pictures]
-(sweeps/quick.toml for a quick check, sweeps/paper.toml for the headline).
+A revision before the profile went to stderr printed it on stdout: both are read.
+
+Usage: python bench/startup.py SWEEP [--against REV] [hgjax run flags, e.g. --no-report]
+(sweeps/quick.toml for a quick check, sweeps/paper.toml --no-pictures for the headline).
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import re
 import subprocess
@@ -21,56 +28,110 @@ import tempfile
 import time
 from pathlib import Path
 
-ROW = re.compile(r"^(\s*)(.+?)\s+(-?[\d.]+) s$")
+ROW = re.compile(
+    r"^(?P<indent>\s*)(?P<name>\S.*?)\s+(?P<all>-?[\d.]+) s(?:\s+(?P<before>[\d.]+) s)?$"
+)
+HERE = Path(__file__).resolve().parents[1]
 
 
-def run(sweep: str, out: Path, cache: Path, flags: list[str]) -> tuple[dict, float]:
-    """One `hgjax run --profile` in a fresh process: its parts (name -> s) and its wall."""
+def run(tree: Path, sweep: str, out: Path, cache: Path, flags: list[str]) -> dict:
+    """One `hgjax run --profile` of the code in `tree`, in a fresh process: its parts
+    (name -> seconds), the parts before the first trial (name -> seconds, where it says),
+    its wall, and the load average before it."""
     cmd = [sys.executable, "-m", "hgjax.cli", "run", sweep, "--out", str(out), "--profile"]
-    env = {**os.environ, "HGJAX_CACHE": str(cache)}
+    env = {**os.environ, "HGJAX_CACHE": str(cache), "PYTHONPATH": str(tree)}
+    load = os.getloadavg()[0]
     t = time.perf_counter()
-    done = subprocess.run([*cmd, "--no-progress", *flags], capture_output=True, text=True, env=env)
+    done = subprocess.run(
+        [*cmd, "--no-progress", *flags], capture_output=True, text=True, env=env, cwd=tree
+    )
     wall = time.perf_counter() - t
     if done.returncode != 0:
-        sys.exit(f"startup: {' '.join(cmd)} failed:\n{done.stderr[-2000:]}")
-    parts = {}
-    for line in done.stdout.splitlines():
+        sys.exit(f"startup: {' '.join(cmd)} in {tree} failed:\n{done.stderr[-2000:]}")
+    parts, before = {}, {}
+    for line in (done.stdout + "\n" + done.stderr).splitlines():
         if m := ROW.match(line):
-            parts[("  " if m[1] else "") + m[2]] = float(m[3])
-    return parts, wall
+            name = ("  " if m["indent"] else "") + m["name"]
+            parts[name] = float(m["all"])
+            if m["before"] is not None:
+                before[name] = float(m["before"])
+    return {"parts": parts, "before": before, "wall": wall, "load": load, "out": out}
+
+
+def export(rev: str, into: Path) -> Path:
+    """The tree of `rev`, as `git archive` gives it, under `into`."""
+    into.mkdir()
+    archive = subprocess.run(
+        ["git", "archive", rev], check=True, capture_output=True, cwd=HERE
+    ).stdout
+    subprocess.run(["tar", "-x", "-C", str(into)], input=archive, check=True)
+    return into
 
 
 def main(argv: list[str]) -> int:
-    if not argv:
-        sys.exit(__doc__)
-    sweep, flags = argv[0], argv[1:]
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("sweep")
+    p.add_argument("--against", metavar="REV", help="also cold and warm runs of this revision")
+    args, flags = p.parse_known_args(argv)
+    sweep = str(Path(args.sweep).resolve())
+    runs = {}
     with tempfile.TemporaryDirectory(prefix="hgjax-startup-") as tmp:
         root = Path(tmp)
-        cold, cold_wall = run(sweep, root / "cold", root / "cache", flags)
-        warm, warm_wall = run(sweep, root / "warm", root / "cache", flags)
-        same = (root / "cold/trials.parquet").read_bytes() == (
-            root / "warm/trials.parquet"
-        ).read_bytes()
-    print(f"{sweep} {' '.join(flags)}: cold (empty cache) and warm (filled), fresh processes")
-    print(f"{'part':<22} {'cold s':>9} {'warm s':>9} {'warm/cold':>10}")
-    for name in dict.fromkeys([*cold, *warm]):
-        a, b = cold.get(name), warm.get(name)
-        ratio = f"{b / a:10.3f}" if a and b is not None else f"{'':>10}"
-        print(f"{name:<22} {_s(a)} {_s(b)} {ratio}")
-    print(f"{'wall (outside)':<22} {cold_wall:9.3f} {warm_wall:9.3f} {warm_wall / cold_wall:10.3f}")
-    for label, p in (("cold", cold), ("warm", warm)):
-        first = p.get("first trial at")
+        sides = [("", HERE)]
+        if args.against:
+            sides.insert(0, (f"{args.against} ", export(args.against, root / "rev")))
+        for label, tree in sides:
+            cache = root / f"cache-{len(runs)}"
+            for kind in ("cold", "warm"):
+                name = f"{label}{kind}"
+                runs[name] = run(tree, sweep, root / name.replace(" ", "-"), cache, flags)
+        same = {
+            name: (runs[name]["out"] / "trials.parquet").read_bytes()
+            == (runs["cold"]["out"] / "trials.parquet").read_bytes()
+            for name in runs
+            if name != "cold"
+        }
+    print(f"{args.sweep} {' '.join(flags)}: cold (empty cache) and warm (filled), fresh processes")
+    names = list(runs)
+    head = "".join(f"{n:>14}" for n in names)
+    print(f"{'part':<22}{head}{'warm, before':>14}{'warm/cold':>10}", end="")
+    print(f"{'warm/' + args.against + ' warm':>22}" if args.against else "")
+    parts = dict.fromkeys(p for r in runs.values() for p in r["parts"])
+    for part in parts:
+        cells = "".join(_s(r["parts"].get(part)) for r in runs.values())
+        line = f"{part:<22}{cells}{_s(runs['warm']['before'].get(part))}"
+        line += _ratio(runs["warm"]["parts"].get(part), runs["cold"]["parts"].get(part), 10)
+        if args.against:
+            other = runs[f"{args.against} warm"]["parts"].get(part)
+            line += _ratio(runs["warm"]["parts"].get(part), other, 22)
+        print(line)
+    for label, key in (("wall (outside)", "wall"), ("load average before", "load")):
+        cells = "".join(_s(r[key]) for r in runs.values())
+        line = f"{label:<22}{cells}{'':>14}"
+        if key == "wall":
+            line += _ratio(runs["warm"]["wall"], runs["cold"]["wall"], 10)
+            if args.against:
+                line += _ratio(runs["warm"]["wall"], runs[f"{args.against} warm"]["wall"], 22)
+        print(line)
+    for name, r in runs.items():
+        first = r["parts"].get("first trial at")
         if first is not None:
+            before = r["before"].get("import", r["parts"].get("import", 0.0))
             print(
-                f"{label}: first trial {first:.3f} s after hgjax's import, "
-                f"{first - p.get('import', 0.0):.3f} s after the imports"
+                f"{name}: first trial {first:.3f} s after hgjax's import, "
+                f"{first - before:.3f} s after the imports before it"
             )
-    print(f"trials.parquet byte-identical: {same}")
-    return 0 if same else 1
+    for name, ok in same.items():
+        print(f"trials.parquet of {name} byte-identical to cold's: {ok}")
+    return 0 if all(same.values()) else 1
 
 
 def _s(x: float | None) -> str:
-    return f"{'-':>9}" if x is None else f"{x:9.3f}"
+    return f"{'-':>14}" if x is None else f"{x:14.3f}"
+
+
+def _ratio(a: float | None, b: float | None, width: int) -> str:
+    return f"{a / b:{width}.3f}" if a is not None and b else f"{'':>{width}}"
 
 
 if __name__ == "__main__":

@@ -96,8 +96,8 @@ def table(total: float | None = None) -> str:
     if total is not None:
         rows.append(("total", total, None))
     width = max((len(r[0]) for r in rows), default=0)
-    lines = [f"{'':<{width}}  {'all':>8}    {'before ' + first:>14}"] if _before else []
+    lines = [f"{'':<{width}}  {'all':>8}    {'before ' + first:>14}"] if first else []
     for label, s, e in rows:
-        end = f"  {e:8.3f} s" if _before is not None and e is not None else ""
+        end = f"  {e:8.3f} s" if first and e is not None else ""
         lines.append(f"{label:<{width}}  {s:8.3f} s{end}")
     return "\n".join(lines)

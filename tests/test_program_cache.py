@@ -228,17 +228,18 @@ def test_hgjax_cache_says_where_and_clears_only_its_own(tmp_path, monkeypatch, c
     from hgjax.cli import main
 
     monkeypatch.setenv("HGJAX_CACHE", str(tmp_path))
-    (tmp_path / "programs").mkdir()
-    (tmp_path / "xla").mkdir()
-    for name, size in [("mesh-a.npz", 10), ("programs/p.jax", 20), ("xla/x-cache", 30)]:
+    for folder in ("programs", "xla", "starts"):
+        (tmp_path / folder).mkdir()
+    kept = [("mesh-a.npz", 10), ("programs/p.jax", 20), ("xla/x-cache", 30), ("starts/s.npz", 5)]
+    for name, size in kept:
         (tmp_path / name).write_bytes(b"0" * size)
     (tmp_path / "notes.txt").write_text("the user's own")
     assert main(["cache"]) == 0
     said = capsys.readouterr().out
     assert str(tmp_path) in said
-    assert [line.split()[-4] for line in said.splitlines()[1:]] == ["1", "1", "1"]
+    assert [line.split()[-4] for line in said.splitlines()[1:]] == ["1", "1", "1", "1"]
     assert main(["cache", "clear"]) == 0
-    assert "removed 3 files" in capsys.readouterr().out
+    assert "removed 4 files" in capsys.readouterr().out
     assert sorted(p.name for p in tmp_path.rglob("*") if p.is_file()) == ["notes.txt"]
 
 

@@ -276,9 +276,9 @@ def test_sharding_over_devices_changes_no_trial(runs, tmp_path, devices, chunk):
     )
     assert r.returncode == 0, r.stderr
     assert f"devices: {devices}" in r.stdout
-    split = [line.split()[0] for line in r.stdout.splitlines()[-12:]]  # --profile's table
+    split = [line.split()[0] for line in r.stderr.splitlines() if line.strip()]  # --profile's
     for part in ("import", "mesh", "trace", "lower", "compile", "trials", "first", "total"):
-        assert part in split, r.stdout
+        assert part in split, r.stderr
     assert json.loads((out / "run.json").read_text())["lanes"] == devices
     assert not (out / "report.md").exists() and "report.md" not in r.stdout  # --no-report
     tp, ta = pd.read_parquet(out / "trials.parquet"), pd.read_parquet(a / "trials.parquet")

@@ -1,0 +1,87 @@
+"""`hgjax run` started warm: a rerun of a sweep whose start was kept (`hgjax.host.warm`)
+dispatches its first chunk from the kept arguments, builds neither meshes nor model, runs
+its other chunks on them, and writes the very bytes of the cold run; `--profile` is on
+stderr, with the parts that came before the first trial."""
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from hgjax.host import program_cache
+
+SWEEP = """
+name = "warm"
+seed = 3
+[defaults]
+trials = 2
+controllers = ["convex", "switching"]
+step_sizes_mm = [4]
+[[experiment]]
+id = "sphere"
+objects = ["sphere"]
+orientations_deg = []
+"""
+ROW = re.compile(r"^\s*(?P<name>\S.*?)\s+(?P<all>[\d.]+) s(?:\s+(?P<before>[\d.]+) s)?$")
+
+
+def _run(sweep: Path, out: Path, cache: Path) -> tuple[dict, str]:
+    """`hgjax run --profile` in a fresh process, chunks of 2 (two chunks): its parts
+    (name -> (all, before the first trial)) from stderr, and its stdout."""
+    cmd = [sys.executable, "-m", "hgjax.cli", "run", str(sweep), "--out", str(out)]
+    flags = ["--chunk-size", "2", "--no-report", "--no-progress", "--profile"]
+    env = {**os.environ, "HGJAX_CACHE": str(cache), "PYTHONPATH": str(program_cache.ROOT)}
+    done = subprocess.run(
+        [*cmd, *flags], capture_output=True, text=True, env=env, cwd=program_cache.ROOT, timeout=900
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    parts = {}
+    for line in done.stderr.splitlines():
+        if m := ROW.match(line):
+            parts[m["name"]] = (float(m["all"]), m["before"] and float(m["before"]))
+    return parts, done.stdout
+
+
+@pytest.fixture(scope="module")
+def cold(tmp_path_factory):
+    root = tmp_path_factory.mktemp("warm")
+    sweep = root / "warm.toml"
+    sweep.write_text(SWEEP)
+    parts, _ = _run(sweep, root / "cold", root / "cache")
+    return root, sweep, parts
+
+
+def test_a_warm_rerun_starts_from_the_kept_arguments_and_writes_the_same_bytes(cold):
+    root, sweep, cold_parts = cold
+    assert "mesh build" in cold_parts and "arguments" in cold_parts  # looked, found none
+    assert len(list((root / "cache/starts").glob("*.npz"))) == 1
+    parts, stdout = _run(sweep, root / "again", root / "cache")
+    assert "mesh build" not in parts and "model" not in parts, parts
+    assert parts["sweep"][1] == 0.0  # expanded after the first chunk's dispatch
+    assert parts["trace"][1] == parts["trace"][0]  # the program found before it
+    assert "first trial at" not in stdout and "wrote" in stdout  # the profile is on stderr
+    info = json.loads((root / "again/run.json").read_text())
+    assert info["program_cached"] is True and info["trials"] == 4
+    assert (
+        info["triangles_padded"]
+        == json.loads((root / "cold/run.json").read_text())["triangles_padded"]
+    )
+    cold_table = (root / "cold/trials.parquet").read_bytes()
+    assert (root / "again/trials.parquet").read_bytes() == cold_table
+    assert len(list((root / "again/chunks").glob("*.parquet"))) == 2
+
+
+def test_another_sweep_text_starts_the_long_way(cold):
+    root, sweep, _ = cold
+    other = root / "other.toml"
+    other.write_text(SWEEP.replace("seed = 3", "seed = 4"))
+    parts, _ = _run(other, root / "other", root / "cache")
+    assert "mesh build" in parts  # no kept start of this text: built as cold
+    a = pd.read_parquet(root / "cold/trials.parquet")
+    b = pd.read_parquet(root / "other/trials.parquet")
+    assert (a["quat_y"] != b["quat_y"]).all() and (a["seed"] != b["seed"]).all()  # its own

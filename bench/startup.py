@@ -1,10 +1,11 @@
 """A run's start, cold and warm: `hgjax run SWEEP --profile` in fresh processes, the first
 with an empty cache, the second with the cache the first filled, side by side; with
-`--against REV`, the same two runs of that revision (exported by `git archive`, with a
-cache of its own) beside them, and the ratio of the warm starts.
+`--against REV`, the same two runs of that revision beside them, with a cache of its
+own, and the ratio of the warm starts. Both are committed code, HEAD and REV, exported by
+`git archive` (an edit of the work tree during a run would change the warm start's key).
 
 Prints each run's split (`hgjax run --profile`: import, sweep, mesh build, trace, lower,
-XLA compile, trials, pictures, report), for the working tree's warm run also how much of
+XLA compile, trials, pictures, report), for HEAD's warm run also how much of
 each part came before its first trial, and when the first trial started: seconds after
 hgjax's import (about the process's start) and after the imports. The wall is measured
 from outside, from the process's spawn to its exit; the load average (1 min) is read
@@ -77,7 +78,7 @@ def main(argv: list[str]) -> int:
     runs = {}
     with tempfile.TemporaryDirectory(prefix="hgjax-startup-") as tmp:
         root = Path(tmp)
-        sides = [("", HERE)]
+        sides = [("", export("HEAD", root / "head"))]  # committed code, not the work tree's
         if args.against:
             sides.insert(0, (f"{args.against} ", export(args.against, root / "rev")))
         for label, tree in sides:

@@ -260,8 +260,9 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--profile",
         action="store_true",
-        help="print where the run's time went: import, mesh build, trace, lower, XLA "
-        "compile, trials, pictures, report (also HGJAX_PROFILE=1)",
+        help="print where the run's time went, on stderr: import, mesh build, trace, lower, "
+        "XLA compile, trials, pictures, report, and how much of each came before the first "
+        "trial (also HGJAX_PROFILE=1)",
     )
     r.add_argument(
         "--no-report",

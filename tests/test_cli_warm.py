@@ -10,10 +10,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import jax
 import pandas as pd
 import pytest
 
-from hgjax.host import program_cache
+from hgjax.host import program_cache, warm
+from hgjax.host.runner import run_sweep
+from hgjax.host.sweep import parse_sweep
 
 SWEEP = """
 name = "warm"
@@ -85,3 +88,20 @@ def test_another_sweep_text_starts_the_long_way(cold):
     a = pd.read_parquet(root / "cold/trials.parquet")
     b = pd.read_parquet(root / "other/trials.parquet")
     assert (a["quat_y"] != b["quat_y"]).all() and (a["seed"] != b["seed"]).all()  # its own
+
+
+def test_a_start_from_another_text_is_not_taken(cold, tmp_path, monkeypatch):
+    """The file read for the warm start and the sweep the run loads differ (edited in
+    between): the run drops the dispatched chunk and runs that sweep the long way."""
+    root, sweep, _ = cold
+    monkeypatch.setenv("HGJAX_CACHE", str(root / "cache"))
+    other = parse_sweep(SWEEP.replace("seed = 3", "seed = 5"), "other.toml")
+    options = {"chunk_size": 2, "progress": False, "report": False}
+    with jax.enable_x64(False):
+        started = warm.start(sweep, 2, None, tmp_path / "started")
+        assert started is not None  # the cold run's kept start, found in this process
+        a = run_sweep(other, tmp_path / "started", started=started, **options)
+        b = run_sweep(other, tmp_path / "long", **options)
+    assert (a / "trials.parquet").read_bytes() == (b / "trials.parquet").read_bytes()
+    cold_table = pd.read_parquet(root / "cold/trials.parquet")
+    assert (pd.read_parquet(a / "trials.parquet")["seed"] != cold_table["seed"]).all()

@@ -94,8 +94,10 @@ def run_sweep(
     mine = [c for c in chunks[index::count] if not set(c[1]["trial_id"]) <= done]
     specs = dict.fromkeys(trials["object_spec"])
     keep = not done and warm.keepable(specs, names, CONTROLLERS, devices, process)
-    if started is not None and not (keep and _ids(mine[0][1]) == started.first):
-        started = None  # begun from another sweep's arguments: run it again the long way
+    if started is not None and not (
+        keep and _ids(mine[0][1]) == started.first and started.meta["batch"] == sizes[0]
+    ):
+        started = None  # begun from another run's arguments: run it again the long way
     compiled, models, padded = {}, {}, {}
     with _progress(sweep, sum(len(rows) for _, rows, _ in mine), progress) as bar:
         for i, (g, rows, params) in enumerate(mine):

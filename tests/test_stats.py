@@ -222,25 +222,91 @@ def test_anova_singular_or_too_small_design_reports_error():
     assert stats.anova_time(one_level)["error"]
 
 
-def test_design_of_categoricals_is_the_design_of_their_strings():
-    """The ANOVA's factors as Categoricals (`stats._levels`) give patsy's design matrix
-    of the plain strings, bit for bit and column for column: levels whose string order is
-    not their numeric order (10 before 2), an object factor, a NaN orientation."""
-    import statsmodels.formula.api as smf
+def _formula_frame(df):
+    """The ANOVA's factors as the strings patsy read before `stats._design` built the
+    matrix itself."""
+    return pd.DataFrame(
+        {
+            "time_s": df["time_s"].astype(float).to_numpy(),
+            "controller": df["controller"].astype(str).to_numpy(),
+            "step_size": df["step_size_mm"].map("{:g}".format).to_numpy(),
+            "orientation": df["orientation_deg"].map("{:g}".format).to_numpy(),
+            "object": stats.body_labels(df).to_numpy(),
+        }
+    )
 
-    df = pd.concat(
+
+def _design_cases():
+    """Designs whose level orders are not the order of their values as numbers (10
+    before 2, 1.5 before 10), an object factor, a NaN orientation, three crossed factors
+    with an extra main effect, an unbalanced one, two factors of three levels."""
+    two = pd.concat(
         [
             grid(orients=(0.0, 15.0, 90.0), scale=1.5, object="concave_cube"),
             grid(orients=(0.0, 15.0, 90.0), scale=0.5, object="concave_cube"),
         ]
     )
-    df["step_size_mm"] = df["step_size_mm"].map({1.0: 10.0, 5.0: 2.0})
-    for d in (df, trials([({"step_size_mm": s}, 2, 1) for s in (10.0, 2.0, 1.5)])):
-        ours, formula = stats._design(d)
-        strings = ours.assign(**{c: ours[c].astype(str) for c in ours.columns if c != "time_s"})
-        a, b = smf.ols(formula, data=ours), smf.ols(formula, data=strings)
-        assert a.exog_names == b.exog_names
-        np.testing.assert_array_equal(a.exog, b.exog)
+    two["step_size_mm"] = two["step_size_mm"].map({1.0: 10.0, 5.0: 2.0})
+    steps = trials([({"step_size_mm": s}, 2, 1) for s in (10.0, 2.0, 1.5)])
+    steps["time_s"] = np.random.default_rng(1).uniform(1, 9, len(steps))
+    objects = pd.concat(
+        [grid(orients=(np.nan,), object="cube"), grid(orients=(np.nan,), object="capped_cylinder")]
+    )
+    rng = np.random.default_rng(2)
+    unbalanced = grid(reps=4).sample(frac=0.8, random_state=3)
+    unbalanced["time_s"] = rng.gamma(3, 10, len(unbalanced))
+    # Interactions of factors of three levels each: columns in patsy's order, not only
+    # the right ones.
+    three = trials(
+        [
+            ({"controller": c, "step_size_mm": s}, 2, 1)
+            for c in ("convex", "mine", "switching")
+            for s in (1.0, 5.0, 12.0)
+        ]
+    )
+    three["time_s"] = rng.uniform(5, 50, len(three))
+    return [two, steps, objects, unbalanced, three]
+
+
+def test_design_is_patsys_design_of_the_strings():
+    """`stats._design`'s matrix, built from the factors' codes, is the one patsy builds
+    from the formula and the levels' names, bit for bit and column for column."""
+    import statsmodels.formula.api as smf
+
+    for d in _design_cases():
+        design = stats._design(d)
+        ref = smf.ols(design.formula, data=_formula_frame(d))
+        np.testing.assert_array_equal(design.exog, ref.exog)
+        np.testing.assert_array_equal(design.y, ref.endog)
+        # Each term's columns are the ones patsy names after it.
+        names = ref.data.xnames
+        for term, cols in zip(design.terms, design.columns, strict=True):
+            want = [i for i, n in enumerate(names) if n.count(":") == len(term) - 1]
+            want = [i for i in want if all(f"C({f})[" in names[i] for f in term)]
+            assert list(range(cols.start, cols.stop)) == want, term
+
+
+def test_anova_is_statsmodels_anova_lm_of_the_formula():
+    """`anova_time` (OLS on the design matrix, `_type2`) gives statsmodels'
+    `anova_lm(typ=2)` of the formula's model, to the last digit."""
+    import statsmodels.formula.api as smf
+    from statsmodels.stats.anova import anova_lm
+
+    for d in _design_cases():
+        res = stats.anova_time(d)
+        assert res["error"] is None
+        model = smf.ols(res["formula"], data=_formula_frame(d)).fit()
+        table = anova_lm(model, typ=2)
+        want = {
+            str(t).replace("C(", "").replace(")", ""): [row["df"], row["sum_sq"], row["F"]]
+            + [row["PR(>F)"]]
+            for t, row in table.iterrows()
+        }
+        residual = want.pop("Residual")
+        assert list(res["terms"]) == list(want)
+        for t, v in res["terms"].items():
+            assert [v["df"], v["sum_sq"], v["F"], v["p"]] == want[t], t
+        assert [res["residual"]["df"], res["residual"]["sum_sq"]] == residual[:2]
 
 
 @pytest.mark.parametrize("seed", range(4))

@@ -7,15 +7,14 @@ None — so it goes straight into `stats.json`.
 
 from __future__ import annotations
 
+import itertools
 import math
 import warnings
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pandas as pd
-import statsmodels.formula.api as smf
 from scipy import stats as sps
-from statsmodels.stats.anova import anova_lm
 from statsmodels.stats.contingency_tables import mcnemar
 from statsmodels.stats.multitest import multipletests
 
@@ -152,8 +151,18 @@ def fisher_pairwise(df: pd.DataFrame) -> list[dict[str, Any]]:
     return out
 
 
-def _design(df: pd.DataFrame) -> tuple[pd.DataFrame, str]:
-    """Design frame and formula for the running-time ANOVA.
+class Design(NamedTuple):
+    """The running-time ANOVA's linear model, as patsy would build it from `formula`."""
+
+    formula: str  # as patsy would read it, e.g. "time_s ~ C(controller) * C(step_size)"
+    y: np.ndarray  # running times, (n,)
+    exog: np.ndarray  # the design matrix, (n, p): intercept, then each term's columns
+    terms: list[tuple[str, ...]]  # each term's factors, in the order of its columns
+    columns: list[slice]  # each term's columns of `exog`
+
+
+def _design(df: pd.DataFrame) -> Design:
+    """Design matrix and formula for the running-time ANOVA.
 
     Two-way controller × step size with interaction when orientation is no factor,
     else three-way controller × step size × orientation with all interactions. When
@@ -161,42 +170,67 @@ def _design(df: pd.DataFrame) -> tuple[pd.DataFrame, str]:
     effect: the study crossed the controller factors, not the objects, and a full
     object interaction would leave few trials per cell.
 
-    Each factor is a pandas Categorical of its levels' names, sorted as patsy sorts
-    strings: the same design matrix as from the strings themselves, but patsy reads a
-    Categorical's codes where it would look at every string (three quarters of the
-    time of building the study's designs).
+    The matrix is the one patsy builds from the formula and the levels' names (tested
+    bit for bit, column for column), built here from each factor's integer codes:
+    patsy walked every string of every factor, most of the statistics' time. Its
+    rules, for a formula whose every interaction has all its lower terms (full
+    rank, treatment coding): the levels of a factor sorted as strings, the first one
+    the reference; an intercept column, then the terms by degree, in the formula's
+    order within a degree; an interaction's columns the products of its factors'
+    columns, its first factor's levels varying fastest.
     """
-    d = pd.DataFrame(
-        {
-            "time_s": df["time_s"].astype(float).to_numpy(),
-            "controller": _levels(df["controller"].astype(str)),
-            "step_size": _levels(df["step_size_mm"].map("{:g}".format)),
-            "orientation": _levels(df["orientation_deg"].map("{:g}".format)),
-            "object": _levels(body_labels(df)),
-        }
-    )
+    codes = {
+        "controller": _factor(df["controller"], str),
+        "step_size": _factor(df["step_size_mm"], "{:g}".format),
+        "orientation": _factor(df["orientation_deg"], "{:g}".format),
+        "object": _factor(body_labels(df), str),
+    }
     crossed = ["controller", "step_size"] + (["orientation"] if has_orientation(df) else [])
     # A one-level factor adds no column; leave it out so the formula names real terms.
-    crossed = [f for f in crossed if d[f].nunique() > 1]
+    crossed = [f for f in crossed if codes[f][1] > 1]
     if not crossed:
         raise ValueError("no factor with more than one level")
     rhs = " * ".join(f"C({f})" for f in crossed)
-    if d["object"].nunique() > 1:
+    extra = ["object"] if codes["object"][1] > 1 else []
+    if extra:
         rhs += " + C(object)"
-    return d, f"time_s ~ {rhs}"
+    terms = [(f,) for f in crossed + extra]
+    terms += [t for k in range(2, len(crossed) + 1) for t in itertools.combinations(crossed, k)]
+    # Each factor's treatment columns: an indicator of each level but the first.
+    indicator = {}
+    for f in crossed + extra:
+        c, k = codes[f]
+        indicator[f] = [c == level for level in range(1, k)]
+    n = len(df)
+    blocks, columns, start = [np.ones((n, 1))], [], 1
+    for t in terms:
+        # The last factor's levels slowest: product() varies its last item fastest.
+        combos = itertools.product(*(indicator[f] for f in reversed(t)))
+        block = np.array([np.logical_and.reduce(cols) for cols in combos], dtype=float).T
+        blocks.append(block.reshape(n, -1))
+        columns.append(slice(start, start + blocks[-1].shape[1]))
+        start += blocks[-1].shape[1]
+    exog = np.hstack(blocks)
+    y = df["time_s"].astype(float).to_numpy()
+    return Design(f"time_s ~ {rhs}", y, exog, terms, columns)
 
 
-def _levels(names: pd.Series) -> pd.Categorical:
-    """A factor's values as a Categorical whose categories are its names in sorted order
-    (the order patsy gives the levels of strings, so the same columns in the same order),
-    held as Python strings: patsy walks every value, and pandas' Arrow-backed strings are
-    slow to walk one by one."""
-    codes, uniques = pd.factorize(names, sort=True)
-    return pd.Categorical.from_codes(codes, categories=pd.Index(list(uniques), dtype=object))
+def _factor(values: pd.Series, name) -> tuple[np.ndarray, int]:
+    """A factor's integer codes and number of levels, its levels the distinct
+    `name(value)` strings in sorted order (as patsy orders the levels of strings).
+
+    The values are told apart first and named after, one name per distinct value:
+    formatting each of 15k floats was most of the design's time.
+    """
+    codes, uniques = pd.factorize(values, use_na_sentinel=False)
+    names = [name(u) for u in uniques]
+    rank = {n: i for i, n in enumerate(sorted(set(names)))}
+    return np.array([rank[n] for n in names], dtype=np.intp)[codes], len(rank)
 
 
 def anova_time(df: pd.DataFrame, successful_only: bool = False) -> dict[str, Any]:
-    """ANOVA of running time by OLS and `anova_lm(typ=2)`.
+    """ANOVA of running time: statsmodels' OLS fit and type II tests, as
+    `anova_lm(typ=2)` computes them from the formula's model (`_type2`).
 
     By default every trial enters, a failed one with the time at which it stopped (the
     timeout, mostly): the time a controller spends is a cost whether or not it
@@ -212,38 +246,72 @@ def anova_time(df: pd.DataFrame, successful_only: bool = False) -> dict[str, Any
         error: None, or why there is no ANOVA (a singular or too small design) — the
         other fields are then absent or empty.
     """
+    from statsmodels.regression.linear_model import OLS
+
     if successful_only:
         df = df[df["success"].astype(bool)]
     try:
-        d, formula = _design(df)
+        design = _design(df)
     except ValueError as e:
         return {"formula": None, "n": int(len(df)), "terms": {}, "residual": None, "error": str(e)}
-    res = {"formula": formula, "n": int(len(d)), "terms": {}, "residual": None, "error": None}
+    res = {"formula": design.formula, "n": int(len(df)), "terms": {}, "residual": None}
+    res["error"] = None
+    exog = design.exog
     try:
         with warnings.catch_warnings():
             # Zero residual variance gives divide warnings; the None F below says it.
             warnings.simplefilter("ignore")
-            model = smf.ols(formula, data=d).fit()
-            exog = model.model.exog
+            model = OLS(design.y, exog).fit()
             if _rank(model.model.wexog_singular_values, exog.shape) < exog.shape[1]:
                 raise ValueError("singular design: some factor cells are empty")
             if model.df_resid < 1:
-                raise ValueError(f"too few trials: {len(d)} for {exog.shape[1]} parameters")
-            table = anova_lm(model, typ=2)
+                raise ValueError(f"too few trials: {len(df)} for {exog.shape[1]} parameters")
+            table = _type2(model, design)
     except (ValueError, np.linalg.LinAlgError) as e:
         return {**res, "error": str(e)}
-    for term, row in table.iterrows():
-        name = str(term).replace("C(", "").replace(")", "")
-        if name == "Residual":
-            res["residual"] = {"df": _num(row["df"]), "sum_sq": _num(row["sum_sq"])}
-        else:
-            res["terms"][name] = {
-                "df": _num(row["df"]),
-                "sum_sq": _num(row["sum_sq"]),
-                "F": _num(row["F"]),
-                "p": _num(row["PR(>F)"]),
-            }
+    for name, (sum_sq, dof, f, p) in table.items():
+        res["terms"][name] = {"df": _num(dof), "sum_sq": _num(sum_sq), "F": _num(f), "p": _num(p)}
+    res["residual"] = {"df": _num(model.df_resid), "sum_sq": _num(model.ssr)}
     return res
+
+
+def _type2(model, design: Design) -> dict[str, tuple[float, float, float, float]]:
+    """Type II tests of each term: {name: (sum_sq, df, F, p)}, the terms in the order of
+    their columns.
+
+    `statsmodels.stats.anova.anova2_lm_single`'s computation, step for step, on the
+    design's own terms instead of patsy's: each term tested jointly with the higher
+    terms that contain it, projected off those (a QR of L1 V L2'); the sum of squares
+    backed out of F as F · df · SSR / residual df.
+    """
+    from scipy import linalg
+
+    p = design.exog.shape[1]
+    # Column-major, as the formula's model gives it (a DataFrame's array): the products
+    # below take another BLAS path over a row-major matrix, which changes last digits.
+    cov = np.asfortranarray(model.cov_params())
+    eye = np.eye(p)
+    out = {}
+    for term, cols in zip(design.terms, design.columns, strict=True):
+        higher = [
+            c for t, c in zip(design.terms, design.columns, strict=True) if set(term) < set(t)
+        ]
+        l1 = list(range(cols.start, cols.stop))
+        l2 = []
+        for c in higher:
+            l1 += range(c.start, c.stop)
+            l2 += range(c.start, c.stop)
+        L1, L2 = eye[l1], eye[l2]
+        if L2.size:
+            orth, _ = linalg.qr(np.dot(np.dot(L1, cov), L2.T))
+            r = L1.shape[0] - L2.shape[0]
+            L12 = np.dot(orth[:, -r:].T, L1)
+        else:
+            L12, r = L1, L1.shape[0]
+        f = model.f_test(L12, cov_p=cov)
+        fvalue, pvalue = float(np.squeeze(f.fvalue)), float(np.squeeze(f.pvalue))
+        out[":".join(term)] = (fvalue * r * model.ssr / model.df_resid, float(r), fvalue, pvalue)
+    return out
 
 
 def _rank(singular_values: np.ndarray, shape: tuple[int, int]) -> int:
@@ -267,11 +335,15 @@ def chi2_steps(df: pd.DataFrame) -> dict[str, dict[str, Any]]:
     out = {}
     for c in controllers_in(df):
         sub = df[df["controller"] == c]
-        s = sub["success"].astype(bool)
-        tab = pd.crosstab(sub["step_size_mm"], s).reindex(columns=[True, False], fill_value=0)
+        s = sub["success"].astype(bool).to_numpy()
+        step = sub["step_size_mm"].to_numpy(dtype=float)
+        known = ~np.isnan(step)  # as pd.crosstab, which drops a missing step size
+        steps, at = np.unique(step[known], return_inverse=True)
+        ok, bad = (np.bincount(at[v[known]], minlength=len(steps)) for v in (s, ~s))
+        tab = np.column_stack([ok, bad]).astype(np.int64)  # step size × (success, failure)
         res = {
-            "step_sizes": [float(v) for v in tab.index],
-            "table": tab.to_numpy().tolist(),
+            "step_sizes": [float(v) for v in steps],
+            "table": tab.tolist(),
             "statistic": None,
             "p": None,
             "dof": None,
@@ -281,10 +353,10 @@ def chi2_steps(df: pd.DataFrame) -> dict[str, dict[str, Any]]:
         if len(tab) < 2:
             res["note"] = "a single step size: no test"
         elif (tab.sum(axis=0) == 0).any():
-            which = "success" if tab[True].sum() == 0 else "failure"
+            which = "success" if ok.sum() == 0 else "failure"
             res["note"] = f"no trial with {which}: no test"
         else:
-            r = sps.chi2_contingency(tab.to_numpy(), correction=False)
+            r = sps.chi2_contingency(tab, correction=False)
             res.update(
                 statistic=float(r.statistic),
                 p=float(r.pvalue),

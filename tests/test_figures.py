@@ -64,3 +64,66 @@ def test_every_text_lies_within_its_figure(exp):
         tol = 0.01
         assert drawn.x0 >= -tol and drawn.y0 >= -tol, (make.__name__, drawn)
         assert drawn.x1 <= width + tol and drawn.y1 <= height + tol, (make.__name__, drawn)
+
+
+def _cells_figure(with_labels):
+    """A heatmap whose cells are labelled by `with_labels(ax, xy, texts, colours)`."""
+    fig = Figure(figsize=(4, 3), dpi=figures.DPI)
+    FigureCanvasAgg(fig)
+    ax = fig.add_axes([0.1, 0.1, 0.8, 0.8])
+    rate = np.random.default_rng(0).uniform(0, 1, (4, 5))
+    ax.imshow(rate, vmin=0, vmax=1, cmap="viridis", aspect="auto", origin="lower")
+    xy = [(j, i) for i in range(4) for j in range(5)]
+    texts = [f"{100 * rate[i, j]:.0f}" for j, i in xy]
+    colours = ["black" if rate[i, j] > 0.6 else "white" for j, i in xy]
+    with_labels(ax, xy, texts, colours)
+    fig.canvas.draw()
+    return fig, np.asarray(fig.canvas.buffer_rgba())[..., :3].astype(float), ax
+
+
+def _centroid(m: np.ndarray) -> np.ndarray:
+    """(row, column) of an image's weighted centre."""
+    rows, cols = np.indices(m.shape)
+    return np.array([(rows * m).sum(), (cols * m).sum()]) / m.sum()
+
+
+def test_cell_labels_look_like_matplotlibs_texts():
+    """`CellLabels` stamps each text where `Axes.text(ha="center", va="center")` draws
+    it, to within a pixel, with the same ink: per cell, the centroid and the sum of
+    the difference from the bare heatmap agree."""
+
+    def texts(ax, xy, texts, colours):
+        for (x, y), s, c in zip(xy, texts, colours, strict=True):
+            ax.text(x, y, s, ha="center", va="center", fontsize=7, color=c)
+
+    def stamps(ax, xy, texts, colours):
+        ax.add_artist(figures.CellLabels(xy, texts, colours, fontsize=7))
+
+    _, bare, ax = _cells_figure(lambda *a: None)
+    _, want, _ = _cells_figure(texts)
+    _, got, _ = _cells_figure(stamps)
+    assert not np.array_equal(want, bare)
+    height = bare.shape[0]
+    for x, y in [(j, i) for i in range(4) for j in range(5)]:
+        (x0, y0), (x1, y1) = ax.transData.transform([(x - 0.5, y - 0.5), (x + 0.5, y + 0.5)])
+        rows = slice(int(height - y1) + 2, int(height - y0) - 2)  # the buffer's rows: top first
+        cols = slice(int(x0) + 2, int(x1) - 2)
+        ink = [np.abs(img[rows, cols] - bare[rows, cols]).sum(axis=2) for img in (want, got)]
+        assert ink[0].sum() > 0
+        assert ink[1].sum() == pytest.approx(ink[0].sum(), rel=0.1), (x, y)
+        centres = [_centroid(m) for m in ink]
+        assert np.abs(centres[1] - centres[0]).max() < 1.0, (x, y, centres)
+
+
+def test_cell_labels_draw_as_texts_elsewhere_than_agg():
+    """Saved as SVG (another renderer), the labels are the texts themselves: matplotlib
+    writes each text drawn as a comment holding its string."""
+    import io
+
+    def svg(with_labels):
+        out = io.StringIO()
+        _cells_figure(with_labels)[0].savefig(out, format="svg")
+        return out.getvalue().count("<!-- ")
+
+    labelled = svg(lambda ax, xy, t, c: ax.add_artist(figures.CellLabels(xy, t, c, fontsize=7)))
+    assert labelled - svg(lambda *a: None) == 20

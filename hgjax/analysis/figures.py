@@ -7,6 +7,7 @@ the Okabe–Ito palette and viridis, both safe for colour-blind readers.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 from pathlib import Path
@@ -14,11 +15,14 @@ from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
-from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.artist import Artist
+from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg
 from matplotlib.cbook import boxplot_stats
 from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
+from matplotlib.text import Text
+from matplotlib.transforms import IdentityTransform
 from PIL import Image
 from statsmodels.stats.proportion import proportion_confint
 
@@ -159,18 +163,16 @@ def success_map_figure(g: pd.DataFrame, exp: str) -> Figure:
                 aspect="auto",
                 origin="lower",
             )
-            for (i, j), v in np.ndenumerate(rate.to_numpy()):
-                if np.isfinite(v):
-                    # Dark text on the bright end of viridis, light on the dark end.
-                    ax.text(
-                        j,
-                        i,
-                        f"{100 * v:.0f}",
-                        ha="center",
-                        va="center",
-                        fontsize=7,
-                        color="black" if v > 0.6 else "white",
-                    )
+            # Dark text on the bright end of viridis, light on the dark end.
+            cells = [(j, i, v) for (i, j), v in np.ndenumerate(rate.to_numpy()) if np.isfinite(v)]
+            ax.add_artist(
+                CellLabels(
+                    [(j, i) for j, i, _ in cells],
+                    [f"{100 * v:.0f}" for _, _, v in cells],
+                    ["black" if v > 0.6 else "white" for _, _, v in cells],
+                    fontsize=7,
+                )
+            )
             ax.set_xticks(range(len(steps)), [f"{s:g}" for s in steps], fontsize=8)
             ax.set_yticks(range(len(orients)), [f"{o:g}" for o in orients], fontsize=8)
             title = controller_label(c) + (f" — {body}" if len(bodies) > 1 else "")
@@ -269,6 +271,60 @@ def _boxes(ax, data: list[np.ndarray], positions: list[float], width: float, col
     ax.autoscale_view()
 
 
+class CellLabels(Artist):
+    """Short texts centred on points of an axes, as `Axes.text(x, y, s, ha="center",
+    va="center")` draws them, in one artist: each distinct (text, colour) is drawn once,
+    by matplotlib's own `Text`, into a small image, which is then stamped at each of its
+    points, to the nearest pixel.
+
+    The success maps' 700 cell labels were half of their figures' time as `Text`
+    artists (each laid out and rendered glyph by glyph); they have some 60 distinct
+    values. A renderer other than Agg's draws each as a `Text`.
+    """
+
+    def __init__(self, xy, texts, colours, **text_kw):
+        super().__init__()
+        self.set_zorder(Text.zorder)
+        self._cells = list(zip(xy, texts, colours, strict=True))
+        self._kw = text_kw
+
+    def _text(self, xy, s, colour, transform) -> Text:
+        text = Text(*xy, s, color=colour, ha="center", va="center", **self._kw)
+        text.set_transform(transform)
+        text.set_figure(self.get_figure(root=True))
+        return text
+
+    def draw(self, renderer) -> None:
+        if not self.get_visible():
+            return
+        if not isinstance(renderer, RendererAgg):
+            for xy, s, colour in self._cells:
+                self._text(xy, s, colour, self.axes.transData).draw(renderer)
+            return
+        at = self.axes.transData.transform([xy for xy, _, _ in self._cells])
+        stamps = {}
+        for (x, y), (_, s, colour) in zip(at, self._cells, strict=True):
+            if (s, colour) not in stamps:
+                stamps[s, colour] = self._stamp(renderer, s, colour)
+            image, (cx, cy) = stamps[s, colour]
+            gc = renderer.new_gc()
+            renderer.draw_image(gc, round(x) - cx, round(y) - cy, image)
+            gc.restore()
+        self.stale = False
+
+    def _stamp(self, renderer, s: str, colour: str) -> tuple[np.ndarray, tuple[int, int]]:
+        """The text drawn on a transparent image, and the pixel of that image at which
+        it is centred (from the image's lower left)."""
+        box = self._text((0, 0), s, colour, IdentityTransform()).get_window_extent(renderer)
+        pad = 2
+        cx, cy = pad + math.ceil(-box.x0), pad + math.ceil(-box.y0)
+        width, height = cx + math.ceil(box.x1) + pad, cy + math.ceil(box.y1) + pad
+        canvas = RendererAgg(width, height, renderer.dpi)
+        self._text((cx, cy), s, colour, IdentityTransform()).draw(canvas)
+        # draw_image puts an image's first row at the bottom; the buffer's is its top.
+        return np.asarray(canvas.buffer_rgba())[::-1].copy(), (cx, cy)
+
+
 class Margins(NamedTuple):
     """A figure's fixed layout, in inches: room for tick labels, axis labels and titles
     around the grid of panels, and between its panels.
@@ -319,7 +375,11 @@ def save(fig: Figure, path: Path) -> Path:
     """Save as a PNG of the figure's own resolution (every figure here is made at
     `DPI`), atomically: a reader never sees a half-written one."""
     fig.canvas.draw()
-    rgb = Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3])
+    # RGB by Pillow's convert from the canvas's own buffer: a third of the time of
+    # numpy's copy of its first three channels (`Image.fromarray` of a strided view).
+    size = fig.canvas.get_width_height()
+    rgba = Image.frombuffer("RGBA", size, fig.canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
+    rgb = rgba.convert("RGB")
     dpi = (fig.dpi, fig.dpi)
     return atomic_write(
         path, lambda tmp: rgb.save(tmp, format="png", compress_level=PNG_LEVEL, dpi=dpi)

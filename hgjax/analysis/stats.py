@@ -14,7 +14,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import pandas as pd
+from scipy import linalg
 from scipy import stats as sps
+from statsmodels.regression.linear_model import OLS
 from statsmodels.stats.contingency_tables import mcnemar
 from statsmodels.stats.multitest import multipletests
 
@@ -246,8 +248,6 @@ def anova_time(df: pd.DataFrame, successful_only: bool = False) -> dict[str, Any
         error: None, or why there is no ANOVA (a singular or too small design) — the
         other fields are then absent or empty.
     """
-    from statsmodels.regression.linear_model import OLS
-
     if successful_only:
         df = df[df["success"].astype(bool)]
     try:
@@ -284,8 +284,6 @@ def _type2(model, design: Design) -> dict[str, tuple[float, float, float, float]
     terms that contain it, projected off those (a QR of L1 V L2'); the sum of squares
     backed out of F as F · df · SSR / residual df.
     """
-    from scipy import linalg
-
     p = design.exog.shape[1]
     # Column-major, as the formula's model gives it (a DataFrame's array): the products
     # below take another BLAS path over a row-major matrix, which changes last digits.

@@ -2,6 +2,7 @@
 every text of every figure within the figure (its margins are fixed, not laid out)."""
 
 import numpy as np
+import pandas as pd
 import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import PolyCollection
@@ -127,3 +128,32 @@ def test_cell_labels_draw_as_texts_elsewhere_than_agg():
 
     labelled = svg(lambda ax, xy, t, c: ax.add_artist(figures.CellLabels(xy, t, c, fontsize=7)))
     assert labelled - svg(lambda *a: None) == 20
+
+
+def test_a_kept_figure_draws_as_a_fresh_one(tmp_path):
+    """`draw` with `kept` (a figure of the same layout emptied and drawn again) writes
+    the PNG that a new figure writes, pixel for pixel: for every figure of a sweep of
+    several layouts, one experiment without a success (no boxes, no y ticks) in a
+    layout drawn before and after it, running times a tenth of the figure's before,
+    grids of panels (size)."""
+    from PIL import Image
+
+    df = synthetic_trials(n=2, controllers=("convex", "switching", "mine"))
+    sphere, size = (df[df["experiment"] == e] for e in ("sphere", "size"))
+    failed = sphere.assign(experiment="sphere_a", success=False, outcome="timeout_cycling")
+    two = sphere[sphere["controller"] != "mine"]
+    two = two.assign(experiment="sphere_b", time_s=two["time_s"] / 10)  # limits anew
+    df = pd.concat([sphere, failed, two, size, size.assign(experiment="size_b")])
+    fresh, kept = tmp_path / "fresh", tmp_path / "kept"
+    fresh.mkdir()
+    kept.mkdir()
+    for job in figures.figure_jobs(df, fresh):
+        figures.draw(*job)
+    layouts = {}
+    for job in figures.figure_jobs(df, kept):
+        figures.draw(*job, layouts)
+    names = sorted(p.name for p in fresh.iterdir())
+    assert len(names) == 12 and len(layouts) < len(names)
+    for name in names:
+        want, got = (np.asarray(Image.open(d / name)) for d in (fresh, kept))
+        np.testing.assert_array_equal(got, want, err_msg=name)

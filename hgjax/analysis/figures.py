@@ -22,7 +22,7 @@ from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 from matplotlib.text import Text
-from matplotlib.transforms import IdentityTransform
+from matplotlib.transforms import Bbox, IdentityTransform
 from PIL import Image
 from statsmodels.stats.proportion import proportion_confint
 
@@ -61,11 +61,14 @@ def figure_jobs(df: pd.DataFrame, out_dir: str | os.PathLike) -> list[tuple]:
     return jobs
 
 
-def draw(kind: str, g: pd.DataFrame, exp: str, path: Path) -> Path:
-    """Draw and save one figure of `figure_jobs`; returns its path."""
+def draw(kind: str, g: pd.DataFrame, exp: str, path: Path, kept: dict | None = None) -> Path:
+    """Draw and save one figure of `figure_jobs`; returns its path.
+
+    `kept` (a dict the caller holds across the jobs of one report, `_panels`) lets a
+    figure reuse the one drawn before it in the same layout, as write_report does."""
     make = {"success": success_figure, "success_map": success_map_figure, "time": time_figure}
     with profile.part(f"report/figures/{kind}"):
-        return save(make[kind](g, exp), path)
+        return save(make[kind](g, exp, kept), path)
 
 
 def figure_stem(experiment: str) -> str:
@@ -81,13 +84,13 @@ def colour(controller: str, controllers: list[str]) -> str:
     return EXTRA_COLOURS[others.index(controller) % len(EXTRA_COLOURS)]
 
 
-def success_figure(g: pd.DataFrame, exp: str) -> Figure:
+def success_figure(g: pd.DataFrame, exp: str, kept: dict | None = None) -> Figure:
     """Success rate vs step size, one line per controller (× object), with 95% CIs.
 
     Orientations are pooled; the success map shows them apart.
     """
-    fig = _figure(7.5, 4.8, Margins(top=0.7))
-    ax = fig.add_subplot()
+    fig, axes = _panels(kept, "success", 7.5, 4.8, Margins(top=0.7))
+    ax = axes[0, 0]
     ctrls = controllers_in(g)
     bodies = sorted(g["body"].unique())
     for bi, body in enumerate(bodies):
@@ -125,7 +128,7 @@ def success_figure(g: pd.DataFrame, exp: str) -> Figure:
     return fig
 
 
-def success_map_figure(g: pd.DataFrame, exp: str) -> Figure:
+def success_map_figure(g: pd.DataFrame, exp: str, kept: dict | None = None) -> Figure:
     """Heatmaps of success rate over orientation × step size.
 
     One panel per controller; one row of panels per object (scale) when there are
@@ -136,14 +139,17 @@ def success_map_figure(g: pd.DataFrame, exp: str) -> Figure:
     steps = np.sort(g["step_size_mm"].unique())
     orients = np.sort(g["orientation_deg"].dropna().unique())
     margins = Margins(right=1.2, top=0.65, wgap=0.25, hgap=0.45)
-    fig = _figure(
+    fig, axes = _panels(
+        kept,
+        "success_map",
         max(5.5, 0.55 * len(steps) + 1.5) * len(ctrls) + 1.0,
         max(3.0, 0.42 * len(orients) + 1.6) * len(bodies) + 0.6,
         margins,
         len(bodies),
         len(ctrls),
+        sharex=True,
+        sharey=True,
     )
-    axes = fig.subplots(len(bodies), len(ctrls), squeeze=False, sharex=True, sharey=True)
     image = None
     for bi, body in enumerate(bodies):
         for ci, c in enumerate(ctrls):
@@ -182,12 +188,13 @@ def success_map_figure(g: pd.DataFrame, exp: str) -> Figure:
             if ci == 0:
                 ax.set_ylabel("orientation (°)")
     fig.suptitle(f"{exp}: success rate (%) by orientation and step size")
-    bar = fig.colorbar(image, cax=margins.colorbar_axes(fig))
-    bar.set_label("success rate (%)")
+    if len(fig.axes) == axes.size:  # a kept figure has its colour bar (0-100%, viridis)
+        bar = fig.colorbar(image, cax=margins.colorbar_axes(fig))
+        bar.set_label("success rate (%)")
     return fig
 
 
-def time_figure(g: pd.DataFrame, exp: str) -> Figure:
+def time_figure(g: pd.DataFrame, exp: str, kept: dict | None = None) -> Figure:
     """Box plots of the running time of successful trials per step size.
 
     Controllers side by side; one panel per object when there are several. Failures
@@ -197,13 +204,16 @@ def time_figure(g: pd.DataFrame, exp: str) -> Figure:
     ctrls = controllers_in(g)
     bodies = sorted(g["body"].unique())
     steps = np.sort(g["step_size_mm"].unique())
-    fig = _figure(
+    fig, axes = _panels(
+        kept,
+        "time",
         max(7.5, 0.6 * len(steps) * len(ctrls) + 1.5),
         3.8 * len(bodies) + 0.6,
         Margins(top=0.65 if len(bodies) > 1 else 0.45, hgap=0.45),
         len(bodies),
+        sharex=True,
     )
-    axes = fig.subplots(len(bodies), 1, squeeze=False, sharex=True)[:, 0]
+    axes = axes[:, 0]
     width = 0.8 / len(ctrls)
     for ax, body in zip(axes, bodies, strict=True):
         drawn = False
@@ -271,6 +281,11 @@ def _boxes(ax, data: list[np.ndarray], positions: list[float], width: float, col
     ax.autoscale_view()
 
 
+_STAMPS: dict[tuple, tuple[np.ndarray, tuple[int, int]]] = {}
+"""`CellLabels`' images, by text, colour, dpi and the `Text` keywords: the same for
+every figure (0 to 100 in two colours at most, on the success maps), so kept for all."""
+
+
 class CellLabels(Artist):
     """Short texts centred on points of an axes, as `Axes.text(x, y, s, ha="center",
     va="center")` draws them, in one artist: each distinct (text, colour) is drawn once,
@@ -302,11 +317,12 @@ class CellLabels(Artist):
                 self._text(xy, s, colour, self.axes.transData).draw(renderer)
             return
         at = self.axes.transData.transform([xy for xy, _, _ in self._cells])
-        stamps = {}
+        style = (renderer.dpi, *sorted(self._kw.items()))
         for (x, y), (_, s, colour) in zip(at, self._cells, strict=True):
-            if (s, colour) not in stamps:
-                stamps[s, colour] = self._stamp(renderer, s, colour)
-            image, (cx, cy) = stamps[s, colour]
+            key = (s, colour, style)
+            if key not in _STAMPS:
+                _STAMPS[key] = self._stamp(renderer, s, colour)
+            image, (cx, cy) = _STAMPS[key]
             gc = renderer.new_gc()
             renderer.draw_image(gc, round(x) - cx, round(y) - cy, image)
             gc.restore()
@@ -369,6 +385,52 @@ def _figure(
     FigureCanvasAgg(fig)
     fig.subplots_adjust(**(margins or Margins()).fractions(width, height, rows, cols))
     return fig
+
+
+def _panels(
+    kept: dict | None,
+    kind: str,
+    width: float,
+    height: float,
+    margins: Margins,
+    rows: int = 1,
+    cols: int = 1,
+    **share,
+) -> tuple[Figure, np.ndarray]:
+    """A figure of `rows` × `cols` panels within `margins`, and its panels (2-D).
+
+    Where `kept` holds a figure of the same kind and layout, drawn before, that one is
+    returned with its panels emptied (`_empty`), and the new one is kept otherwise:
+    making a figure's axes and their ticks was a third of the figures' time, and the
+    study's 16 figures have 5 layouts. A figure drawn so is the one drawn afresh, pixel
+    for pixel (tested).
+    """
+    key = (kind, width, height, margins, rows, cols, tuple(sorted(share.items())))
+    if kept is not None and key in kept:
+        fig, axes = kept[key]
+        for ax in axes.flat:
+            _empty(ax)
+        return fig, axes
+    fig = _figure(width, height, margins, rows, cols)
+    axes = fig.subplots(rows, cols, squeeze=False, **share)
+    if kept is not None:
+        kept[key] = (fig, axes)
+    return fig, axes
+
+
+def _empty(ax) -> None:
+    """A panel as `Figure.subplots` made it, less its titles, labels and ticks' texts,
+    which every figure here sets again: no data, legend or texts, limits and ticks
+    found anew from the next data."""
+    for artist in [*ax.lines, *ax.collections, *ax.images, *ax.texts, *ax.artists, *ax.patches]:
+        artist.remove()
+    if ax.get_legend() is not None:
+        ax.get_legend().remove()
+    ax.set_prop_cycle(None)
+    ax.set_xscale("linear")  # the default locators and formatters again
+    ax.set_yscale("linear")
+    ax.dataLim.set(Bbox.null())
+    ax.set_autoscale_on(True)
 
 
 def save(fig: Figure, path: Path) -> Path:

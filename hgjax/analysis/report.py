@@ -72,7 +72,8 @@ def write_report(run_dir: str | os.PathLike) -> Path:
         study = study_rows(df)
         summary = summary_table(df)
     with profile.part("report/figures"):
-        figures = [draw(*job) for job in figure_jobs(df, run)]
+        kept = {}  # figures of one layout drawn in turn on one figure (figures._panels)
+        figures = [draw(*job, kept) for job in figure_jobs(df, run)]
     with profile.part("report/markdown"):
         _write_text(run / "summary.csv", summary.to_csv(index=False))
         _write_text(run / "stats.json", json.dumps(stats, indent=2, allow_nan=False) + "\n")

@@ -388,12 +388,17 @@ def _step_table(g: pd.DataFrame) -> list[str]:
     ctrls = controllers_in(g)
     cols = [(b, c) for b in bodies for c in ctrls]
     head = [controller_label(c) + (f" — {b}" if len(bodies) > 1 else "") for b, c in cols]
+    # One grouping for every cell: selecting each cell's rows was most of the markdown's
+    # time. A cell's rate is its successes over its trials, as the mean of its bools.
+    counts = g.groupby(["step_size_mm", "body", "controller"], sort=True)["success"]
+    counts = counts.agg(["sum", "size"])
+    cell = {k: (int(ok), int(n)) for k, ok, n in counts.itertuples(name=None)}
     rows = []
-    for step, sg in g.groupby("step_size_mm", sort=True):
+    for step in counts.index.get_level_values(0).unique():
         cells = []
         for b, c in cols:
-            s = sg.loc[(sg["body"] == b) & (sg["controller"] == c), "success"]
-            cells.append(f"{_pct(s.mean())} ({int(s.sum())}/{s.size})" if s.size else "–")
+            ok, n = cell.get((step, b, c), (0, 0))
+            cells.append(f"{_pct(ok / n)} ({ok}/{n})" if n else "–")
         rows.append([f"{step:g}", *cells])
     return ["Success per step size:", ""] + _table(["step size (mm)", *head], rows)
 
@@ -407,6 +412,7 @@ def _orientation_tables(g: pd.DataFrame) -> list[str]:
     out = []
     for body, bg in g.groupby("body", sort=True):
         rate = bg.groupby(["orientation_deg", "step_size_mm", "controller"])["success"].mean()
+        rate = rate.to_dict()  # looked up per cell: a dict, not the MultiIndex
         rows = []
         for o in sorted(bg["orientation_deg"].dropna().unique()):
             cells = []

@@ -63,9 +63,15 @@ def body_labels(df: pd.DataFrame) -> pd.Series:
     The `size` experiment has one object name at two scales, so the object factor
     must be the (object, scale) pair, not the name alone.
     """
-    pairs = pd.MultiIndex.from_arrays([df["object"].astype(str), df["scale"].astype(float)])
-    codes, uniques = pairs.factorize()  # a label per pair, not per row: 15k rows are slow
-    labels = [o if math.isclose(s, 1.0) else f"{o} x{s:g}" for o, s in uniques]
+    # A label per distinct pair, not per row (15k rows are slow), the pairs told apart
+    # by their two codes (faster than a MultiIndex of Arrow-backed strings).
+    o_codes, objects = pd.factorize(df["object"].astype(str), use_na_sentinel=False)
+    s_codes, scales = pd.factorize(df["scale"].astype(float), use_na_sentinel=False)
+    pairs, codes = np.unique(o_codes * len(scales) + s_codes, return_inverse=True)
+    labels = []
+    for pair in pairs:
+        o, s = str(objects[pair // len(scales)]), float(scales[pair % len(scales)])
+        labels.append(o if math.isclose(s, 1.0) else f"{o} x{s:g}")
     return pd.Series(np.array(labels, dtype=object)[codes], index=df.index, dtype=object)
 
 

@@ -15,6 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
+from matplotlib import rc_context
 from matplotlib.artist import Artist
 from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg
 from matplotlib.cbook import boxplot_stats
@@ -412,7 +413,11 @@ def _panels(
             _empty(ax)
         return fig, axes
     fig = _figure(width, height, margins, rows, cols)
-    axes = fig.subplots(rows, cols, squeeze=False, **share)
+    # Titles at the panel's top: matplotlib would otherwise look, at every draw, for
+    # ticks above the panel to lift them over (measuring every tick label of the
+    # panel's y axis, a seventh of the figures' time), and these panels have none.
+    with rc_context({"axes.titley": 1.0}):
+        axes = fig.subplots(rows, cols, squeeze=False, **share)
     if kept is not None:
         kept[key] = (fig, axes)
     return fig, axes

@@ -2,6 +2,9 @@
 
 Usage: python bench/report_time.py RUN_DIR [--against REV] [--repeats N]
 
+REV defaults to c34d153, the last revision before PERFORMANCE.md's v12 (the report's
+ANOVAs on their own design matrices, figures drawn again on kept figures).
+
 Both revisions are exported with `git archive` into a temporary folder and run from
 there (`PYTHONPATH` set to it), so the measure is of committed code, not of whatever the
 working tree holds. Each run is a fresh `python -m hgjax.cli report` process on its own
@@ -82,11 +85,28 @@ def time_report(tree: Path, run: Path) -> tuple[float, float, list[tuple[str, fl
     return wall, cpu, parts
 
 
+def time_import(tree: Path) -> float:
+    """CPU seconds of a process that only imports the report (`--imports`)."""
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    code = "import hgjax.cli, hgjax.analysis.report"
+    subprocess.run([sys.executable, "-c", code], cwd=tree, env=env, check=True)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("run", type=Path, help="a finished run directory (it is only read)")
-    p.add_argument("--against", default="8dee920", help="the other revision (default 8dee920)")
+    p.add_argument("--against", default="c34d153", help="the other revision (default c34d153)")
     p.add_argument("--repeats", type=int, default=3, help="runs of each revision (default 3)")
+    p.add_argument(
+        "--imports",
+        action="store_true",
+        help="also time, after each report, a process that only imports it, and print the "
+        "report's CPU time less the imports' (on a loaded machine CPU time says more than "
+        "wall time)",
+    )
     args = p.parse_args()
     if not (args.run / "trials.parquet").is_file():
         raise SystemExit(f"report_time: {args.run}: no trials.parquet")
@@ -96,6 +116,7 @@ def main() -> None:
     walls: dict[str, list[float]] = {rev: [] for rev in revs}
     cpus: dict[str, list[float]] = {rev: [] for rev in revs}
     parts: dict[str, dict[str, list[float]]] = {rev: {} for rev in revs}
+    imports: dict[str, list[float]] = {rev: [] for rev in revs}
     with tempfile.TemporaryDirectory(prefix="report_time-") as tmp:
         trees = {rev: export(rev, Path(tmp)) for rev in revs}
         for i in range(args.repeats):
@@ -106,8 +127,12 @@ def main() -> None:
                 cpus[rev].append(cpu)
                 for label, seconds in got:
                     parts[rev].setdefault(label, []).append(seconds)
-                print(f"{rev} ({names[rev]}) run {i + 1}: {wall:.2f} s wall, {cpu:.2f} s CPU",
-                      flush=True)  # fmt: skip
+                extra = ""
+                if args.imports:
+                    imports[rev].append(time_import(trees[rev]))
+                    extra = f", {imports[rev][-1]:.2f} s CPU importing alone"
+                print(f"{rev} ({names[rev]}) run {i + 1}: {wall:.2f} s wall, {cpu:.2f} s CPU"
+                      f"{extra}", flush=True)  # fmt: skip
     print()
     for rev in revs:
         print(f"{rev} ({names[rev]}): median {statistics.median(walls[rev]):.2f} s wall "
@@ -115,8 +140,17 @@ def main() -> None:
               f"{statistics.median(cpus[rev]):.2f} s CPU")  # fmt: skip
         for label, seconds in parts[rev].items():
             print(f"  {label:<24} {statistics.median(seconds):7.3f} s")
+        if args.imports:
+            work = [c - m for c, m in zip(cpus[rev], imports[rev], strict=True)]
+            print(f"  CPU less the imports' alone: median {statistics.median(work):.2f} s "
+                  f"(of {', '.join(f'{w:.2f}' for w in work)})")  # fmt: skip
     ratio = statistics.median(walls[args.against]) / statistics.median(walls["HEAD"])
     print(f"{args.against} / HEAD, wall: {ratio:.2f}x")
+    if args.imports:
+        work = {r: statistics.median(c - m for c, m in zip(cpus[r], imports[r], strict=True))
+                for r in revs}  # fmt: skip
+        ratio = work[args.against] / work["HEAD"]
+        print(f"{args.against} / HEAD, CPU less the imports': {ratio:.2f}x")
 
 
 if __name__ == "__main__":

@@ -219,11 +219,13 @@ def time_figure(g: pd.DataFrame, exp: str, kept: dict | None = None) -> Figure:
     for ax, body in zip(axes, bodies, strict=True):
         drawn = False
         for ci, c in enumerate(ctrls):
-            sub = g[(g["body"] == body) & (g["controller"] == c)]
+            sub = g[(g["body"] == body) & (g["controller"] == c) & g["success"]]
+            # Each step's times from one grouping (in the rows' order, as a selection
+            # per step gave them), not a selection per step.
+            times = {s: t.dropna().to_numpy() for s, t in sub.groupby("step_size_mm")["time_s"]}
             data, pos = [], []
             for si, s in enumerate(steps):
-                ok = (sub["step_size_mm"] == s) & sub["success"]
-                t = sub.loc[ok, "time_s"].dropna().to_numpy()
+                t = times.get(s, np.empty(0))
                 if t.size:
                     data.append(t)
                     pos.append(si - 0.4 + width * (ci + 0.5))

@@ -7,6 +7,7 @@ the Okabe–Ito palette and viridis, both safe for colour-blind readers.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 from pathlib import Path
@@ -14,11 +15,15 @@ from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
-from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib import rc_context
+from matplotlib.artist import Artist
+from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg
 from matplotlib.cbook import boxplot_stats
 from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
+from matplotlib.text import Text
+from matplotlib.transforms import Bbox, IdentityTransform
 from PIL import Image
 from statsmodels.stats.proportion import proportion_confint
 
@@ -57,11 +62,14 @@ def figure_jobs(df: pd.DataFrame, out_dir: str | os.PathLike) -> list[tuple]:
     return jobs
 
 
-def draw(kind: str, g: pd.DataFrame, exp: str, path: Path) -> Path:
-    """Draw and save one figure of `figure_jobs`; returns its path."""
+def draw(kind: str, g: pd.DataFrame, exp: str, path: Path, kept: dict | None = None) -> Path:
+    """Draw and save one figure of `figure_jobs`; returns its path.
+
+    `kept` (a dict the caller holds across the jobs of one report, `_panels`) lets a
+    figure reuse the one drawn before it in the same layout, as write_report does."""
     make = {"success": success_figure, "success_map": success_map_figure, "time": time_figure}
     with profile.part(f"report/figures/{kind}"):
-        return save(make[kind](g, exp), path)
+        return save(make[kind](g, exp, kept), path)
 
 
 def figure_stem(experiment: str) -> str:
@@ -77,13 +85,13 @@ def colour(controller: str, controllers: list[str]) -> str:
     return EXTRA_COLOURS[others.index(controller) % len(EXTRA_COLOURS)]
 
 
-def success_figure(g: pd.DataFrame, exp: str) -> Figure:
+def success_figure(g: pd.DataFrame, exp: str, kept: dict | None = None) -> Figure:
     """Success rate vs step size, one line per controller (× object), with 95% CIs.
 
     Orientations are pooled; the success map shows them apart.
     """
-    fig = _figure(7.5, 4.8, Margins(top=0.7))
-    ax = fig.add_subplot()
+    fig, axes = _panels(kept, "success", 7.5, 4.8, Margins(top=0.7))
+    ax = axes[0, 0]
     ctrls = controllers_in(g)
     bodies = sorted(g["body"].unique())
     for bi, body in enumerate(bodies):
@@ -121,7 +129,7 @@ def success_figure(g: pd.DataFrame, exp: str) -> Figure:
     return fig
 
 
-def success_map_figure(g: pd.DataFrame, exp: str) -> Figure:
+def success_map_figure(g: pd.DataFrame, exp: str, kept: dict | None = None) -> Figure:
     """Heatmaps of success rate over orientation × step size.
 
     One panel per controller; one row of panels per object (scale) when there are
@@ -132,14 +140,17 @@ def success_map_figure(g: pd.DataFrame, exp: str) -> Figure:
     steps = np.sort(g["step_size_mm"].unique())
     orients = np.sort(g["orientation_deg"].dropna().unique())
     margins = Margins(right=1.2, top=0.65, wgap=0.25, hgap=0.45)
-    fig = _figure(
+    fig, axes = _panels(
+        kept,
+        "success_map",
         max(5.5, 0.55 * len(steps) + 1.5) * len(ctrls) + 1.0,
         max(3.0, 0.42 * len(orients) + 1.6) * len(bodies) + 0.6,
         margins,
         len(bodies),
         len(ctrls),
+        sharex=True,
+        sharey=True,
     )
-    axes = fig.subplots(len(bodies), len(ctrls), squeeze=False, sharex=True, sharey=True)
     image = None
     for bi, body in enumerate(bodies):
         for ci, c in enumerate(ctrls):
@@ -159,18 +170,16 @@ def success_map_figure(g: pd.DataFrame, exp: str) -> Figure:
                 aspect="auto",
                 origin="lower",
             )
-            for (i, j), v in np.ndenumerate(rate.to_numpy()):
-                if np.isfinite(v):
-                    # Dark text on the bright end of viridis, light on the dark end.
-                    ax.text(
-                        j,
-                        i,
-                        f"{100 * v:.0f}",
-                        ha="center",
-                        va="center",
-                        fontsize=7,
-                        color="black" if v > 0.6 else "white",
-                    )
+            # Dark text on the bright end of viridis, light on the dark end.
+            cells = [(j, i, v) for (i, j), v in np.ndenumerate(rate.to_numpy()) if np.isfinite(v)]
+            ax.add_artist(
+                CellLabels(
+                    [(j, i) for j, i, _ in cells],
+                    [f"{100 * v:.0f}" for _, _, v in cells],
+                    ["black" if v > 0.6 else "white" for _, _, v in cells],
+                    fontsize=7,
+                )
+            )
             ax.set_xticks(range(len(steps)), [f"{s:g}" for s in steps], fontsize=8)
             ax.set_yticks(range(len(orients)), [f"{o:g}" for o in orients], fontsize=8)
             title = controller_label(c) + (f" — {body}" if len(bodies) > 1 else "")
@@ -180,12 +189,13 @@ def success_map_figure(g: pd.DataFrame, exp: str) -> Figure:
             if ci == 0:
                 ax.set_ylabel("orientation (°)")
     fig.suptitle(f"{exp}: success rate (%) by orientation and step size")
-    bar = fig.colorbar(image, cax=margins.colorbar_axes(fig))
-    bar.set_label("success rate (%)")
+    if len(fig.axes) == axes.size:  # a kept figure has its colour bar (0-100%, viridis)
+        bar = fig.colorbar(image, cax=margins.colorbar_axes(fig))
+        bar.set_label("success rate (%)")
     return fig
 
 
-def time_figure(g: pd.DataFrame, exp: str) -> Figure:
+def time_figure(g: pd.DataFrame, exp: str, kept: dict | None = None) -> Figure:
     """Box plots of the running time of successful trials per step size.
 
     Controllers side by side; one panel per object when there are several. Failures
@@ -195,22 +205,27 @@ def time_figure(g: pd.DataFrame, exp: str) -> Figure:
     ctrls = controllers_in(g)
     bodies = sorted(g["body"].unique())
     steps = np.sort(g["step_size_mm"].unique())
-    fig = _figure(
+    fig, axes = _panels(
+        kept,
+        "time",
         max(7.5, 0.6 * len(steps) * len(ctrls) + 1.5),
         3.8 * len(bodies) + 0.6,
         Margins(top=0.65 if len(bodies) > 1 else 0.45, hgap=0.45),
         len(bodies),
+        sharex=True,
     )
-    axes = fig.subplots(len(bodies), 1, squeeze=False, sharex=True)[:, 0]
+    axes = axes[:, 0]
     width = 0.8 / len(ctrls)
     for ax, body in zip(axes, bodies, strict=True):
         drawn = False
         for ci, c in enumerate(ctrls):
-            sub = g[(g["body"] == body) & (g["controller"] == c)]
+            sub = g[(g["body"] == body) & (g["controller"] == c) & g["success"]]
+            # Each step's times from one grouping (in the rows' order, as a selection
+            # per step gave them), not a selection per step.
+            times = {s: t.dropna().to_numpy() for s, t in sub.groupby("step_size_mm")["time_s"]}
             data, pos = [], []
             for si, s in enumerate(steps):
-                ok = (sub["step_size_mm"] == s) & sub["success"]
-                t = sub.loc[ok, "time_s"].dropna().to_numpy()
+                t = times.get(s, np.empty(0))
                 if t.size:
                     data.append(t)
                     pos.append(si - 0.4 + width * (ci + 0.5))
@@ -269,6 +284,66 @@ def _boxes(ax, data: list[np.ndarray], positions: list[float], width: float, col
     ax.autoscale_view()
 
 
+_STAMPS: dict[tuple, tuple[np.ndarray, tuple[int, int]]] = {}
+"""`CellLabels`' images, by text, colour, dpi and the `Text` keywords: the same for
+every figure (0 to 100 in two colours at most, on the success maps), so kept for all."""
+
+
+class CellLabels(Artist):
+    """Short texts centred on points of an axes, as `Axes.text(x, y, s, ha="center",
+    va="center")` draws them, in one artist: each distinct (text, colour) is drawn once,
+    by matplotlib's own `Text`, into a small image, which is then stamped at each of its
+    points, to the nearest pixel.
+
+    The success maps' 700 cell labels were half of their figures' time as `Text`
+    artists (each laid out and rendered glyph by glyph); they have some 60 distinct
+    values. A renderer other than Agg's draws each as a `Text`.
+    """
+
+    def __init__(self, xy, texts, colours, **text_kw):
+        super().__init__()
+        self.set_zorder(Text.zorder)
+        self._cells = list(zip(xy, texts, colours, strict=True))
+        self._kw = text_kw
+
+    def _text(self, xy, s, colour, transform) -> Text:
+        text = Text(*xy, s, color=colour, ha="center", va="center", **self._kw)
+        text.set_transform(transform)
+        text.set_figure(self.get_figure(root=True))
+        return text
+
+    def draw(self, renderer) -> None:
+        if not self.get_visible():
+            return
+        if not isinstance(renderer, RendererAgg):
+            for xy, s, colour in self._cells:
+                self._text(xy, s, colour, self.axes.transData).draw(renderer)
+            return
+        at = self.axes.transData.transform([xy for xy, _, _ in self._cells])
+        style = (renderer.dpi, *sorted(self._kw.items()))
+        for (x, y), (_, s, colour) in zip(at, self._cells, strict=True):
+            key = (s, colour, style)
+            if key not in _STAMPS:
+                _STAMPS[key] = self._stamp(renderer, s, colour)
+            image, (cx, cy) = _STAMPS[key]
+            gc = renderer.new_gc()
+            renderer.draw_image(gc, round(x) - cx, round(y) - cy, image)
+            gc.restore()
+        self.stale = False
+
+    def _stamp(self, renderer, s: str, colour: str) -> tuple[np.ndarray, tuple[int, int]]:
+        """The text drawn on a transparent image, and the pixel of that image at which
+        it is centred (from the image's lower left)."""
+        box = self._text((0, 0), s, colour, IdentityTransform()).get_window_extent(renderer)
+        pad = 2
+        cx, cy = pad + math.ceil(-box.x0), pad + math.ceil(-box.y0)
+        width, height = cx + math.ceil(box.x1) + pad, cy + math.ceil(box.y1) + pad
+        canvas = RendererAgg(width, height, renderer.dpi)
+        self._text((cx, cy), s, colour, IdentityTransform()).draw(canvas)
+        # draw_image puts an image's first row at the bottom; the buffer's is its top.
+        return np.asarray(canvas.buffer_rgba())[::-1].copy(), (cx, cy)
+
+
 class Margins(NamedTuple):
     """A figure's fixed layout, in inches: room for tick labels, axis labels and titles
     around the grid of panels, and between its panels.
@@ -315,11 +390,65 @@ def _figure(
     return fig
 
 
+def _panels(
+    kept: dict | None,
+    kind: str,
+    width: float,
+    height: float,
+    margins: Margins,
+    rows: int = 1,
+    cols: int = 1,
+    **share,
+) -> tuple[Figure, np.ndarray]:
+    """A figure of `rows` × `cols` panels within `margins`, and its panels (2-D).
+
+    Where `kept` holds a figure of the same kind and layout, drawn before, that one is
+    returned with its panels emptied (`_empty`), and the new one is kept otherwise:
+    making a figure's axes and their ticks was a third of the figures' time, and the
+    study's 16 figures have 5 layouts. A figure drawn so is the one drawn afresh, pixel
+    for pixel (tested).
+    """
+    key = (kind, width, height, margins, rows, cols, tuple(sorted(share.items())))
+    if kept is not None and key in kept:
+        fig, axes = kept[key]
+        for ax in axes.flat:
+            _empty(ax)
+        return fig, axes
+    fig = _figure(width, height, margins, rows, cols)
+    # Titles at the panel's top: matplotlib would otherwise look, at every draw, for
+    # ticks above the panel to lift them over (measuring every tick label of the
+    # panel's y axis, a seventh of the figures' time), and these panels have none.
+    with rc_context({"axes.titley": 1.0}):
+        axes = fig.subplots(rows, cols, squeeze=False, **share)
+    if kept is not None:
+        kept[key] = (fig, axes)
+    return fig, axes
+
+
+def _empty(ax) -> None:
+    """A panel as `Figure.subplots` made it, less its titles, labels and ticks' texts,
+    which every figure here sets again: no data, legend or texts, limits and ticks
+    found anew from the next data."""
+    for artist in [*ax.lines, *ax.collections, *ax.images, *ax.texts, *ax.artists, *ax.patches]:
+        artist.remove()
+    if ax.get_legend() is not None:
+        ax.get_legend().remove()
+    ax.set_prop_cycle(None)
+    ax.set_xscale("linear")  # the default locators and formatters again
+    ax.set_yscale("linear")
+    ax.dataLim.set(Bbox.null())
+    ax.set_autoscale_on(True)
+
+
 def save(fig: Figure, path: Path) -> Path:
     """Save as a PNG of the figure's own resolution (every figure here is made at
     `DPI`), atomically: a reader never sees a half-written one."""
     fig.canvas.draw()
-    rgb = Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3])
+    # RGB by Pillow's convert from the canvas's own buffer: a third of the time of
+    # numpy's copy of its first three channels (`Image.fromarray` of a strided view).
+    size = fig.canvas.get_width_height()
+    rgba = Image.frombuffer("RGBA", size, fig.canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
+    rgb = rgba.convert("RGB")
     dpi = (fig.dpi, fig.dpi)
     return atomic_write(
         path, lambda tmp: rgb.save(tmp, format="png", compress_level=PNG_LEVEL, dpi=dpi)

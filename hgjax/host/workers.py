@@ -45,7 +45,8 @@ class Workers:
     def __init__(self, modules: list[str], processes: int | None = None):
         self.processes = processes or os.cpu_count() or 1
         context = multiprocessing.get_context("forkserver")
-        context.set_forkserver_preload(modules)
+        # The server exits with its caller even while it imports (`orphan_exit`).
+        context.set_forkserver_preload(["hgjax.host.orphan_exit", *modules])
         self._pool = ProcessPoolExecutor(self.processes, mp_context=context, initializer=_start)
         # The server now, in a thread: starting the workers waits for its imports.
         threading.Thread(target=self._launch, daemon=True).start()

@@ -2,6 +2,7 @@
 every text of every figure within the figure (its margins are fixed, not laid out)."""
 
 import numpy as np
+import pandas as pd
 import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import PolyCollection
@@ -64,3 +65,95 @@ def test_every_text_lies_within_its_figure(exp):
         tol = 0.01
         assert drawn.x0 >= -tol and drawn.y0 >= -tol, (make.__name__, drawn)
         assert drawn.x1 <= width + tol and drawn.y1 <= height + tol, (make.__name__, drawn)
+
+
+def _cells_figure(with_labels):
+    """A heatmap whose cells are labelled by `with_labels(ax, xy, texts, colours)`."""
+    fig = Figure(figsize=(4, 3), dpi=figures.DPI)
+    FigureCanvasAgg(fig)
+    ax = fig.add_axes([0.1, 0.1, 0.8, 0.8])
+    rate = np.random.default_rng(0).uniform(0, 1, (4, 5))
+    ax.imshow(rate, vmin=0, vmax=1, cmap="viridis", aspect="auto", origin="lower")
+    xy = [(j, i) for i in range(4) for j in range(5)]
+    texts = [f"{100 * rate[i, j]:.0f}" for j, i in xy]
+    colours = ["black" if rate[i, j] > 0.6 else "white" for j, i in xy]
+    with_labels(ax, xy, texts, colours)
+    fig.canvas.draw()
+    return fig, np.asarray(fig.canvas.buffer_rgba())[..., :3].astype(float), ax
+
+
+def _centroid(m: np.ndarray) -> np.ndarray:
+    """(row, column) of an image's weighted centre."""
+    rows, cols = np.indices(m.shape)
+    return np.array([(rows * m).sum(), (cols * m).sum()]) / m.sum()
+
+
+def test_cell_labels_look_like_matplotlibs_texts():
+    """`CellLabels` stamps each text where `Axes.text(ha="center", va="center")` draws
+    it, to within a pixel, with the same ink: per cell, the centroid and the sum of
+    the difference from the bare heatmap agree."""
+
+    def texts(ax, xy, texts, colours):
+        for (x, y), s, c in zip(xy, texts, colours, strict=True):
+            ax.text(x, y, s, ha="center", va="center", fontsize=7, color=c)
+
+    def stamps(ax, xy, texts, colours):
+        ax.add_artist(figures.CellLabels(xy, texts, colours, fontsize=7))
+
+    _, bare, ax = _cells_figure(lambda *a: None)
+    _, want, _ = _cells_figure(texts)
+    _, got, _ = _cells_figure(stamps)
+    assert not np.array_equal(want, bare)
+    height = bare.shape[0]
+    for x, y in [(j, i) for i in range(4) for j in range(5)]:
+        (x0, y0), (x1, y1) = ax.transData.transform([(x - 0.5, y - 0.5), (x + 0.5, y + 0.5)])
+        rows = slice(int(height - y1) + 2, int(height - y0) - 2)  # the buffer's rows: top first
+        cols = slice(int(x0) + 2, int(x1) - 2)
+        ink = [np.abs(img[rows, cols] - bare[rows, cols]).sum(axis=2) for img in (want, got)]
+        assert ink[0].sum() > 0
+        assert ink[1].sum() == pytest.approx(ink[0].sum(), rel=0.1), (x, y)
+        centres = [_centroid(m) for m in ink]
+        assert np.abs(centres[1] - centres[0]).max() < 1.0, (x, y, centres)
+
+
+def test_cell_labels_draw_as_texts_elsewhere_than_agg():
+    """Saved as SVG (another renderer), the labels are the texts themselves: matplotlib
+    writes each text drawn as a comment holding its string."""
+    import io
+
+    def svg(with_labels):
+        out = io.StringIO()
+        _cells_figure(with_labels)[0].savefig(out, format="svg")
+        return out.getvalue().count("<!-- ")
+
+    labelled = svg(lambda ax, xy, t, c: ax.add_artist(figures.CellLabels(xy, t, c, fontsize=7)))
+    assert labelled - svg(lambda *a: None) == 20
+
+
+def test_a_kept_figure_draws_as_a_fresh_one(tmp_path):
+    """`draw` with `kept` (a figure of the same layout emptied and drawn again) writes
+    the PNG that a new figure writes, pixel for pixel: for every figure of a sweep of
+    several layouts, one experiment without a success (no boxes, no y ticks) in a
+    layout drawn before and after it, running times a tenth of the figure's before,
+    grids of panels (size)."""
+    from PIL import Image
+
+    df = synthetic_trials(n=2, controllers=("convex", "switching", "mine"))
+    sphere, size = (df[df["experiment"] == e] for e in ("sphere", "size"))
+    failed = sphere.assign(experiment="sphere_a", success=False, outcome="timeout_cycling")
+    two = sphere[sphere["controller"] != "mine"]
+    two = two.assign(experiment="sphere_b", time_s=two["time_s"] / 10)  # limits anew
+    df = pd.concat([sphere, failed, two, size, size.assign(experiment="size_b")])
+    fresh, kept = tmp_path / "fresh", tmp_path / "kept"
+    fresh.mkdir()
+    kept.mkdir()
+    for job in figures.figure_jobs(df, fresh):
+        figures.draw(*job)
+    layouts = {}
+    for job in figures.figure_jobs(df, kept):
+        figures.draw(*job, layouts)
+    names = sorted(p.name for p in fresh.iterdir())
+    assert len(names) == 12 and len(layouts) < len(names)
+    for name in names:
+        want, got = (np.asarray(Image.open(d / name)) for d in (fresh, kept))
+        np.testing.assert_array_equal(got, want, err_msg=name)

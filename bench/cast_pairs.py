@@ -4,7 +4,8 @@ Records every clustered cast of a `rollout.batch` of the study's first `--lanes`
 concave-cube trials (a debug callback in the cast's batching rule: each call's rays,
 lanes × rays a lane), prints how many boxes the rays enter, then replays the recorded
 6-ray casts through this tree's cast, the brute force and, with `--against REV`, that
-revision's `hgjax/trial/geometry.py` (which imports nothing of hgjax), each jitted once
+revision's `hgjax/trial/geometry.py` (which imports nothing of hgjax; e.g. b3cc5f9, the
+cast as (ray, box) pairs, PERFORMANCE.md v13), each jitted once
 and vmapped over the lanes as in the rollout: CPU ms a call, and how many calls' hits
 differ from the brute force's (hit, face; distances beyond 64 ulps).
 
@@ -36,7 +37,7 @@ ROOT = Path(__file__).resolve().parent.parent
 def record(lanes: int):
     """The model and every clustered cast's (obj, origin, direction, length), as NumPy."""
     calls = []
-    rule = geometry._cast_batched
+    rule, target = geometry._cast_batched, geometry.cast_clustered
 
     def keep(*a):
         calls.append(tuple(np.asarray(x) for x in a))
@@ -49,13 +50,20 @@ def record(lanes: int):
         jax.debug.callback(keep, *args)
         return rule(size, batched, objects, obj, origin, direction, length)
 
-    geometry._cast_flat.def_vmap(recording)
+    target.def_vmap(recording)
     try:
         model, params, inputs = trial_parts.batch(lanes)
         jax.block_until_ready(jax.jit(rollout.batch)(model, params, inputs))
     finally:
-        geometry._cast_flat.def_vmap(rule)
+        target.def_vmap(rule)
     return model, calls
+
+
+def lane_obj(call) -> np.ndarray:
+    """Each lane's object of a recorded call (a cast's rule sees one index a lane, or
+    one a ray)."""
+    obj = call[0]
+    return obj if obj.ndim == 1 else obj[:, 0]
 
 
 def entered(objects, obj, origin, direction, length) -> np.ndarray:
@@ -96,7 +104,7 @@ def main() -> int:
         flat = [
             np.concatenate([c[k].reshape((-1,) + c[k].shape[2:]) for c in some]) for k in (1, 2, 3)
         ]
-        obj = np.concatenate([c[0].ravel() for c in some])
+        obj = np.concatenate([np.repeat(lane_obj(c), per) for c in some])
         n = entered(objects, obj, *flat)
         by_ray = n.reshape(-1, per).mean(0)
         print(
@@ -106,7 +114,7 @@ def main() -> int:
         )
     six = [c for c in calls if c[1].shape[1] == 6][:: max(1, len(calls) // args.calls)]
     # A lane's rays share its object: one index a lane, as the rollout passes it.
-    six = [(jnp.asarray(c[0][:, 0]),) + tuple(jnp.asarray(a) for a in c[1:]) for c in six]
+    six = [(jnp.asarray(lane_obj(c)),) + tuple(jnp.asarray(a) for a in c[1:]) for c in six]
     six = six[: args.calls]
     casts = {"this tree": geometry.cast_in}
     with tempfile.TemporaryDirectory() as tmp:
@@ -148,7 +156,7 @@ def diff(calls, fns) -> str:
     for c in calls:
         if c[1].shape[1] != 6:
             continue
-        args = (jnp.asarray(c[0][:, 0]),) + tuple(jnp.asarray(a) for a in c[1:])
+        args = (jnp.asarray(lane_obj(c)),) + tuple(jnp.asarray(a) for a in c[1:])
         got, want = fns["this tree"](*args), fns["brute force"](*args)
         rays += got.hit.size
         odd = (np.asarray(got.hit) != np.asarray(want.hit)) | (

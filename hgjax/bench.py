@@ -269,8 +269,8 @@ def cast_rate(r: Row) -> str:
     rays = r.probes_per_s * RAYS_PER_PROBE
     if r.cast == CAST_NAMES[True]:
         boxes = pad // geometry.CLUSTER
-        per_ray = int(geometry.PAIRS_PER_RAY * geometry.CLUSTER)
-        how = f"{boxes} cluster boxes and {per_ray} of the {pad} triangles (a round's room)"
+        per_ray = geometry.NEAREST_CLUSTERS * geometry.CLUSTER
+        how = f"{boxes} cluster boxes and {per_ray} of the {pad} triangles"
     else:
         boxes, per_ray = 0, pad
         how = f"all {pad} triangles (brute force)"

@@ -427,20 +427,11 @@ def _probe_like_rays(name: str, n: int, seed: int):
     return _f32(origin), _f32(_unit(direction)), _f32(length)
 
 
-def _assert_hits_agree(got, want, what):
-    """The same triangles hit (hit, face and normal bit for bit), at distances a few ulps
-    apart: the two casts compute each ray–triangle test with the same operations, but
-    XLA:CPU's code generation contracts a product and a sum into one FMA in some loop
-    layouts and not in others (the brute force's, measured: the clustered cast's distance
-    is NumPy's float32 evaluation, the brute force's differs by 1–2 ulps on 68 of 900
-    sphere rays, 6 on a concave-cube ray where the determinant cancels)."""
-    for field in ("hit", "face", "normal"):
+def _assert_same_hits(got, want, what):
+    for field in geometry.Hit._fields:
         np.testing.assert_array_equal(
             np.asarray(getattr(got, field)), np.asarray(getattr(want, field)), f"{what}: {field}"
         )
-    dist = np.asarray(want.dist)
-    eps = np.finfo(dist.dtype).eps
-    np.testing.assert_allclose(np.asarray(got.dist), dist, rtol=64 * eps, atol=0, err_msg=what)
 
 
 @pytest.mark.parametrize("name", OBJECT_NAMES)
@@ -467,10 +458,10 @@ def test_clusters_hold_every_face_once_in_boxes_that_contain_them(name):
 
 
 @pytest.mark.parametrize("name", OBJECT_NAMES)
-def test_cast_equals_brute_force(name, dtype):
-    """One call and a vmapped batch (its rays' pairs gathered across the lanes), on
+def test_cast_equals_brute_force_exactly(name, dtype):
+    """One call and a vmapped batch (whose few open rays go to the brute force), on
     rollout-like rays and the aimed, random and inside rays of `_rays`: every field of
-    every hit, the distances to a few ulps (`_assert_hits_agree`)."""
+    every hit, bit for bit (the same arithmetic on the same triangles)."""
     mesh = _mesh(name)
     tris = triangles_from_mesh(mesh.vertices, mesh.faces, pad_to=_pad(), dtype=dtype)
     o, d, n = _probe_like_rays(name, 600, seed=1)
@@ -479,25 +470,20 @@ def test_cast_equals_brute_force(name, dtype):
     length = np.concatenate([n, np.full(len(o2), 0.08)])
     args = [_jnp(a, dtype) for a in (origin, direction, length)]
     want = CAST_BRUTE(tris, *args)
-    _assert_hits_agree(CAST(tris, *args), want, "one call")
+    _assert_same_hits(CAST(tris, *args), want, "one call")
     lanes = jax.jit(jax.vmap(geometry.cast, in_axes=(None, 0, 0, 0)))
     batched = lanes(tris, *(a.reshape((75, 12) + a.shape[1:]) for a in args))
-    _assert_hits_agree(
+    _assert_same_hits(
         jax.tree.map(lambda a: a.reshape((900,) + a.shape[2:]), batched), want, "batch"
     )
 
 
-@pytest.mark.parametrize("rounds", ["one", "many"])
-def test_rounds_of_pairs_cover_every_box(monkeypatch, rounds):
-    """Rays across a whole object enter many boxes: with room for few pairs a round, the
-    clustered cast takes many rounds ("many"), else one; both equal the brute force. The
-    lanes hold different objects (a batch of mixed meshes), from the stack by index and
-    each lane its own mesh."""
-    if rounds == "many":
-        monkeypatch.setattr(geometry, "PAIRS_PER_RAY", 0.05)
-        monkeypatch.setattr(geometry, "MIN_PAIRS", 3)
-    else:
-        monkeypatch.setattr(geometry, "PAIRS_PER_RAY", 8)
+@pytest.mark.parametrize("open_rays", ["a few", "many"])
+def test_open_rays_go_to_the_brute_force(monkeypatch, open_rays):
+    """With one cluster per ray, most rays through an object are left open: a few go to
+    the brute force in one round, many in several; both equal it. The lanes hold
+    different objects (a batch of mixed meshes)."""
+    monkeypatch.setattr(geometry, "_cast_clusters", functools.partial(_CAST_CLUSTERS, nearest=1))
     names = ["sphere", "concave_cube", "capped_cylinder", "cube"]
     meshes = stack(
         [triangles_from_mesh(_mesh(m).vertices, _mesh(m).faces, pad_to=_pad()) for m in names]
@@ -506,51 +492,29 @@ def test_rounds_of_pairs_cover_every_box(monkeypatch, rounds):
     which = np.arange(lanes) % len(names)
     rays = [_probe_like_rays(names[w], per, seed=i) for i, w in enumerate(which)]
     origin, direction, length = (np.stack([r[k] for r in rays]) for k in range(3))
+    # Rays across a whole object enter many boxes; all of them ("many"), or three
+    # among rays that start far off and point away ("a few").
     across = np.zeros((lanes, per), bool)
-    across.flat[::7] = True
+    across.flat[[5, 70, 150] if open_rays == "a few" else slice(None)] = True
     start = np.array([0.1, 0.0013, 0.0021]) + np.arange(per)[:, None] * [0, 0.001, 0.0007]
-    origin = np.where(across[..., None], start, origin)
-    direction = np.where(across[..., None], [-1.0, 0.0, 0.0], direction)
+    origin = np.where(across[..., None], start, 0.5)
+    direction = np.where(across[..., None], [-1.0, 0.0, 0.0], _unit(np.ones(3)))
     length = np.where(across, 0.2, length)
     args = [jnp.asarray(a, jnp.float32) for a in (origin, direction, length)]
     mesh = jax.tree.map(lambda a: a[which], meshes)
     stacked = (None, 0, 0, 0, 0)  # the stack whole, each lane its object's index
-    entered = jax.vmap(geometry._boxes_entered, in_axes=stacked)(meshes, which, *args)
-    pairs = int(np.sum(entered))
-    room = max(geometry.MIN_PAIRS, int(geometry.PAIRS_PER_RAY * lanes * per))
-    assert (pairs <= room) if rounds == "one" else (pairs > 10 * room), (pairs, room)
+    _, exact = jax.vmap(geometry._cast_clusters, in_axes=stacked)(meshes, which, *args)
+    n_open = int(np.sum(~np.asarray(exact)))
+    room = max(8, lanes * per // geometry.FALLBACK_SHARE)
+    assert (0 < n_open <= room) if open_rays == "a few" else (n_open > room), n_open
     want = jax.jit(jax.vmap(geometry.cast_brute))(mesh, *args)
     got = jax.jit(jax.vmap(geometry.cast_in, in_axes=stacked))(meshes, which, *args)
-    _assert_hits_agree(got, want, f"{rounds}, indexed")
+    _assert_same_hits(got, want, f"{open_rays}, indexed")
     got = jax.jit(jax.vmap(geometry.cast))(mesh, *args)  # each lane its own mesh
-    _assert_hits_agree(got, want, rounds)
-    inner = jax.vmap(geometry.cast_in, in_axes=(None, None, 0, 0, 0))
-    nested = jax.jit(jax.vmap(inner, in_axes=(None, 0, 0, 0, 0)))
-    split = [a.reshape((lanes // 4, 4) + a.shape[1:]) for a in args]
-    outer = np.arange(lanes // 4) % len(names)  # lanes of lanes, an object each outer lane
-    got = nested(meshes, outer, *split)
-    mesh = jax.tree.map(lambda a: a[np.repeat(outer, 4)], meshes)
-    want = jax.jit(jax.vmap(geometry.cast_brute))(mesh, *args)
-    got = jax.tree.map(lambda a: a.reshape((lanes,) + a.shape[2:]), got)
-    _assert_hits_agree(got, want, f"{rounds}, nested vmap")
+    _assert_same_hits(got, want, open_rays)
 
 
-def test_pairs_list_every_entered_box_in_order():
-    """`_pairs` against NumPy's nonzero: the p-th (ray, box) of a random mask, words of
-    every fill (empty, full, one bit, the last bit) included."""
-    rng = np.random.default_rng(3)
-    mask = rng.random((37, 75)) < 0.2
-    mask[3] = True
-    mask[4] = False
-    mask[5, 31] = mask[6, 74] = True
-    total = jax.jit(lambda m: geometry._pairs(m)[0])(jnp.asarray(mask))
-    ray, box = np.nonzero(mask)
-    assert int(total) == len(ray)
-    got = jax.jit(lambda m, p: geometry._pairs(m)[1](p))(
-        jnp.asarray(mask), jnp.arange(len(ray), dtype=jnp.int32)
-    )
-    np.testing.assert_array_equal(np.asarray(got[0]), ray)
-    np.testing.assert_array_equal(np.asarray(got[1]), box)
+_CAST_CLUSTERS = geometry._cast_clusters
 
 
 def test_the_cast_is_chosen_at_trace_time_by_the_caller():
@@ -565,7 +529,7 @@ def test_the_cast_is_chosen_at_trace_time_by_the_caller():
     assert "custom_vmap_call" in programs[True]
     assert "custom_vmap_call" not in programs[False]
     hits = [CAST(tris, *rays), jax.jit(geometry.cast, static_argnums=4)(tris, *rays, False)]
-    _assert_hits_agree(*hits, "clustered against brute force")
+    _assert_same_hits(*hits, "clustered against brute force")
     assert bool(hits[0].hit[0])
 
 
@@ -578,7 +542,7 @@ def test_the_models_cast_is_part_of_its_compiled_program():
     hits = [fn(Model(None, objects, c), *rays) for c in (True, False, True)]
     assert fn._cache_size() == 2
     for hit in hits[1:]:
-        _assert_hits_agree(hit, hits[0], "each cast")
+        _assert_same_hits(hit, hits[0], "each cast")
 
 
 def test_a_subdivided_mesh_gives_the_same_hits(dtype):

@@ -9,14 +9,12 @@ arrays are built on the host (`scenes.triangles`); this module only casts.
 
 A cast either tests every triangle (`cast_brute`) or, with `clustered` (the model's
 choice, made on the host per device), goes through clusters: the triangles are stored
-in clusters of `CLUSTER` neighbours with padded bounding boxes; every ray is tested
-against every box, and only the (ray, box) pairs where the ray enters a box, gathered
-across all the rays of a call (a batch of trials included, through `custom_vmap`), test
-that box's triangles. A box holds every hit of its triangles, so the answer is what
-`cast_brute` gives, face and tie-break included; a ray that enters no box costs its slab
-tests alone. The distances are those of the brute force's arithmetic, but XLA:CPU
-contracts some of its products and sums into FMAs, differently in different loops, so
-the two casts' distances may differ by a few ulps (the faces hit are the same).
+in clusters of `CLUSTER` neighbours with padded bounding boxes; a ray is tested against
+every box, then against the triangles of the `NEAREST_CLUSTERS` boxes it enters first.
+That answer is exact whenever the ray enters no more boxes, or its hit comes before the
+next box's entry; the few rays of a batch for which neither holds are cast again
+against every triangle, so the answer is always what `cast_brute` gives, face and
+tie-break included.
 """
 
 from __future__ import annotations
@@ -29,6 +27,8 @@ import numpy as np
 
 CLUSTER = 32
 """Triangles per cluster of the two-level cast."""
+NEAREST_CLUSTERS = 8
+"""Clusters whose triangles a ray tests: those whose boxes it enters first."""
 BOX_MARGIN = 1e-5
 """Padding of each cluster's box (m): far above the rounding of a hit point (~1e-8 m) and
 of the caster's barycentric slack (1e-5 of an edge), so a box holds every hit."""
@@ -130,7 +130,7 @@ def _one(tris: Triangles) -> Triangles:
 
 
 def cast_brute(tris: Triangles, origin, direction, length) -> Hit:
-    """`cast` by testing every triangle: the reference of `cast`, and GPUs' cast."""
+    """`cast` by testing every triangle: the reference of `cast`, and its fallback."""
     return _cast_brute(_one(tris), 0, origin, direction, length)
 
 
@@ -142,123 +142,52 @@ def _cast_brute(objects: Triangles, obj, origin, direction, length) -> Hit:
     return _first_hit(objects, obj, *_nearest(t, index), length)
 
 
-def _boxes_entered(objects: Triangles, obj, origin, direction, length):
-    """Which cluster boxes each ray enters within its length: (R, K) bool, for rays (R, 3)
-    against the boxes of their meshes `objects[obj]` (obj (R,) or a scalar).
-
-    Slab test; a zero direction component gets a huge finite inverse, so a ray in a box's
-    plane counts as inside it (conservative)."""
-    lo, hi = objects.lo[obj], objects.hi[obj]  # (K, 3), or (R, K, 3) per ray
-    if lo.ndim == 2:
-        lo, hi = lo[None], hi[None]
+def _cast_clusters(
+    objects: Triangles, obj, origin, direction, length, nearest: int = NEAREST_CLUSTERS
+):
+    """`cast` against `objects[obj]` from the triangles of the `nearest` clusters each ray
+    enters first, and whether that is exact: the ray enters no other cluster's box, or
+    hits before it. Only those boxes and triangles of the stack are read."""
+    lo, hi = objects.lo[obj], objects.hi[obj]  # (K, 3)
+    # Slab test of every ray (R) against every box (K); a zero direction component gets
+    # a huge finite inverse, so a ray in a box's plane counts as inside it (conservative).
     tiny = jnp.finfo(direction.dtype).tiny
     inv = 1.0 / jnp.where(jnp.abs(direction) > tiny, direction, tiny)
-    near = jnp.full(origin.shape[:1] + lo.shape[1:2], -jnp.inf, origin.dtype)
+    near = jnp.full(origin.shape[:1] + lo.shape[:1], -jnp.inf, origin.dtype)
     far = jnp.full_like(near, jnp.inf)
     for i in range(3):
-        t1 = (lo[..., i] - origin[:, i, None]) * inv[:, i, None]
-        t2 = (hi[..., i] - origin[:, i, None]) * inv[:, i, None]
+        t1 = (lo[None, :, i] - origin[:, i, None]) * inv[:, i, None]
+        t2 = (hi[None, :, i] - origin[:, i, None]) * inv[:, i, None]
         near, far = jnp.maximum(near, jnp.minimum(t1, t2)), jnp.minimum(far, jnp.maximum(t1, t2))
     near = jnp.maximum(near, 0.0)
-    filled = jnp.all(lo <= hi, axis=-1)
-    return filled & (near <= far) & (near <= length[:, None])
+    filled = jnp.all(lo <= hi, axis=1)[None]
+    enters = filled & (near <= far) & (near <= length[:, None])
+    entry = jnp.where(enters, near, jnp.inf)  # (R, K)
+    # The `nearest` first boxes by repeated min: XLA:CPU runs top_k as a full sort,
+    # which cost more than the whole brute-force cast.
+    iota = jnp.arange(entry.shape[1], dtype=jnp.int32)
+    which = []
+    for _ in range(min(nearest, entry.shape[1])):
+        first = jnp.min(entry, axis=1, keepdims=True)
+        which.append(jnp.min(jnp.where(entry == first, iota, entry.shape[1]), axis=1))
+        entry = jnp.where(iota == which[-1][:, None], jnp.inf, entry)
+    # The rows of those clusters (R, nearest · CLUSTER). A listed box the ray does not
+    # enter (it enters fewer than `nearest`) only adds real triangles to test.
+    g = objects.v0.shape[1] // objects.lo.shape[1]
+    which = jnp.minimum(jnp.stack(which, axis=1), entry.shape[1] - 1)
+    row = (which[:, :, None] * g + jnp.arange(g, dtype=jnp.int32)).reshape(origin.shape[0], -1)
+    pick = lambda a: tuple(a[obj, row, i] for i in range(3))  # noqa: E731  (R, M) each
+    v0, e1, e2 = pick(objects.v0), pick(objects.e1), pick(objects.e2)
+    t = _hit_distances(v0, e1, e2, origin, direction, length)
+    dist, row = _nearest(t, row)
+    beyond = jnp.min(entry, axis=1)  # the first entry into a box not tested
+    exact = ~jnp.isfinite(beyond) | (dist < beyond)
+    return _first_hit(objects, obj, dist, row, length), exact
 
 
-PAIRS_PER_RAY = 2
-"""Room of one round of the clustered cast: this many (ray, box) pairs per ray (at least
-`MIN_PAIRS`). A round tests that many boxes' triangles; a call whose rays enter more boxes
-takes more rounds (rollout rays enter 1.3 boxes on average, two thirds of them none)."""
-MIN_PAIRS = 16
-WORD = 32
-"""Boxes per bit word of a ray's entered set."""
-
-
-def _select_bit(word, rank):
-    """The position of the set bit of rank `rank` (0: the lowest) in each uint32 `word`
-    (which has more than `rank` set bits): a binary search on population counts."""
-    pos = jnp.zeros(word.shape, jnp.int32)
-    rank = rank.astype(jnp.uint32)
-    for width in (16, 8, 4, 2, 1):
-        low = (word >> pos.astype(jnp.uint32)) & jnp.uint32((1 << width) - 1)
-        count = jax.lax.population_count(low)
-        up = rank >= count
-        rank = jnp.where(up, rank - count, rank)
-        pos = jnp.where(up, pos + width, pos)
-    return pos
-
-
-def _count_at_most(sorted_, p):
-    """How many entries of the nondecreasing `sorted_` are <= each p: `searchsorted(...,
-    side="right")` as an unrolled binary search (jnp's runs a while loop, one more loop
-    for XLA to compile at every cast)."""
-    lo = jnp.zeros(p.shape, jnp.int32)
-    hi = jnp.full(p.shape, sorted_.shape[0], jnp.int32)
-    for _ in range(int(sorted_.shape[0]).bit_length()):
-        mid = (lo + hi) // 2
-        up = sorted_[jnp.minimum(mid, sorted_.shape[0] - 1)] <= p
-        lo, hi = jnp.where(up & (mid < hi), mid + 1, lo), jnp.where(up, hi, mid)
-    return lo
-
-
-def _pairs(enters):
-    """The (ray, box) pairs of a bool (N, K) as a function of their rank: `enters` packed
-    into bit words, and `pair(p)` giving the ray and box of the p-th pair in ray-major
-    order (valid for p below the returned total), with no prefix sum over the N · K
-    entries (XLA:CPU's cumsum of 40,000 entries cost more than the triangle tests)."""
-    n, k = enters.shape
-    words = -(-k // WORD)
-    bits = jnp.pad(enters, ((0, 0), (0, words * WORD - k))).reshape(n * words, WORD)
-    shift = jnp.arange(WORD, dtype=jnp.uint32)
-    packed = jnp.sum(bits.astype(jnp.uint32) << shift, axis=1, dtype=jnp.uint32)
-    count = jax.lax.population_count(packed).astype(jnp.int32)
-    upto = jnp.cumsum(count)  # (N · words,) pairs up to and including each word
-
-    def pair(p):
-        w = jnp.minimum(_count_at_most(upto, p), n * words - 1)
-        bit = _select_bit(packed[w], p - (upto[w] - count[w]))
-        return w // words, (w % words) * WORD + bit
-
-    return upto[-1], pair
-
-
-def _cast_pairs(objects: Triangles, obj, origin, direction, length) -> Hit:
-    """`cast` of N rays (obj, length (N,); origin, direction (N, 3)), each against its mesh
-    `objects[obj]`, through the clusters: every ray is slab-tested against every box, and
-    the (ray, box) pairs where it enters one, over all N rays, are taken in rounds of
-    `PAIRS_PER_RAY` · N pairs; each pair tests its box's triangles and keeps the nearest
-    hit per ray (then its lowest row). A box holds every hit of its triangles, so the rays
-    get the brute force's nearest hit, face and tie-break included (its distance to a few
-    ulps: see the module's docstring)."""
-    n, k = origin.shape[0], objects.lo.shape[1]
-    g = objects.v0.shape[1] // k
-    room = max(MIN_PAIRS, int(PAIRS_PER_RAY * n))
-    total, pair = _pairs(_boxes_entered(objects, obj, origin, direction, length))
-    big = jnp.int32(np.iinfo(np.int32).max)
-    slot = jnp.arange(room, dtype=jnp.int32)
-
-    def one_round(carry):
-        first, dist, row = carry
-        p = first + slot
-        real = p < total
-        ray, box = pair(p)
-        rows = box[:, None] * g + jnp.arange(g, dtype=jnp.int32)  # (P, g)
-        mesh = obj[ray]
-        # Each pair's box as one contiguous block of its mesh's rows (P, g, 3).
-        blocks = lambda a: a.reshape(a.shape[0], k, g, 3)[mesh, box]  # noqa: E731
-        pick = lambda a: tuple(blocks(a)[..., i] for i in range(3))  # noqa: E731
-        v0, e1, e2 = pick(objects.v0), pick(objects.e1), pick(objects.e2)
-        t = _hit_distances(v0, e1, e2, origin[ray], direction[ray], length[ray])  # (P, g)
-        t = jnp.where(real[:, None], t, jnp.inf)
-        pair_t, pair_row = _nearest(t, rows)
-        ray = jnp.where(real, ray, n)  # row n: dropped
-        new = dist.at[ray].min(pair_t, mode="drop")
-        kept = jnp.where(dist == new, row, big)
-        mine = jnp.where(pair_t == new[jnp.minimum(ray, n - 1)], pair_row, big)
-        return first + room, new, kept.at[ray].min(mine, mode="drop")
-
-    init = (jnp.int32(0), jnp.full((n,), jnp.inf, origin.dtype), jnp.full((n,), big))
-    _, dist, row = jax.lax.while_loop(lambda c: c[0] < total, one_round, init)
-    return _first_hit(objects, obj, dist, row, length)
+FALLBACK_SHARE = 32
+"""A batch casts the rays the clusters leave open again against every triangle, up to
+one in this many of its rays at a time (at least 8), as many times as it takes."""
 
 
 def cast(
@@ -292,40 +221,43 @@ def cast_in(objects: Triangles, obj, origin, direction, length, clustered: bool 
     return (cast_clustered if clustered else _cast_brute)(objects, obj, origin, direction, length)
 
 
-def cast_clustered(objects: Triangles, obj, origin, direction, length) -> Hit:
-    """`cast_in` through the clusters (see the module's docstring): the brute force's hits."""
-    obj = jnp.broadcast_to(obj, origin.shape[:1])
-    return _cast_flat(objects, obj, origin, direction, length)
-
-
 @jax.custom_batching.custom_vmap
-def _cast_flat(objects: Triangles, obj, origin, direction, length) -> Hit:
-    """`_cast_pairs` of N rays, each with its mesh's index."""
-    return _cast_pairs(objects, obj, origin, direction, length)
+def cast_clustered(objects: Triangles, obj, origin, direction, length) -> Hit:
+    """`cast_in` through the clusters (see the module's docstring); equal to the brute force."""
+    hit, exact = _cast_clusters(objects, obj, origin, direction, length)
+    return jax.lax.cond(
+        jnp.all(exact), lambda: hit, lambda: _cast_brute(objects, obj, origin, direction, length)
+    )
 
 
-@_cast_flat.def_vmap
+@cast_clustered.def_vmap
 def _cast_batched(size, batched, objects, obj, origin, direction, length):
-    """`_cast_flat` over a batch (of trials): the batch's rays as one set of rays, so
-    one round of pairs serves every lane (a lane whose rays enter no box costs nothing
-    beyond its slab tests). Each lane with its own stack of meshes (`objects` batched)
-    becomes a stack of size · O meshes."""
-    obj = obj if batched[1] else jnp.broadcast_to(obj, (size,) + obj.shape)
-    if any(jax.tree.leaves(batched[0])):
-        objects = jax.tree.map(
-            lambda a, b: a if b else jnp.broadcast_to(a, (size,) + a.shape), objects, batched[0]
-        )
-        count = objects.v0.shape[1]
-        obj = obj + count * jnp.arange(size, dtype=obj.dtype)[:, None]
-        objects = jax.tree.map(lambda a: a.reshape((-1,) + a.shape[2:]), objects)
+    """`cast_clustered` over a batch (of trials): the rays the clusters leave open,
+    across the whole batch, and only those, get the brute-force cast."""
+    mesh_axes = jax.tree.map(lambda b: 0 if b else None, batched[0])
+    obj = obj if batched[1] else jnp.broadcast_to(obj, (size,))
     ray = [
         a if b else jnp.broadcast_to(a, (size,) + a.shape)
         for a, b in zip((origin, direction, length), batched[2:], strict=True)
     ]
-    per = obj.shape[1]
-    flat = lambda a: a.reshape((size * per,) + a.shape[2:])  # noqa: E731
-    hit = _cast_flat(objects, flat(obj), *(flat(a) for a in ray))
-    out = jax.tree.map(lambda a: a.reshape((size, per) + a.shape[1:]), hit)
+    lanes = (mesh_axes, 0, 0, 0, 0)
+    hit, exact = jax.vmap(_cast_clusters, in_axes=lanes)(objects, obj, *ray)
+    room = min(exact.size, max(8, exact.size // FALLBACK_SHARE))
+    one = lambda m, i, o, d, n: _cast_brute(m, i, o[None], d[None], n[None])  # noqa: E731
+
+    def redo(carry):
+        """The first `room` open rays (filled up with ray 0 of lane 0, which the brute
+        force then merely casts again), cast against every triangle."""
+        hit, open_rays = carry
+        (idx,) = jnp.nonzero(open_rays.ravel(), size=room, fill_value=0)
+        lane, r = idx // exact.shape[1], idx % exact.shape[1]
+        mesh = jax.tree.map(lambda a, ax: a if ax is None else a[lane], objects, mesh_axes)
+        rays = (a[lane, r] for a in ray)
+        again = jax.vmap(one, in_axes=lanes)(mesh, obj[lane], *rays)
+        hit = jax.tree.map(lambda h, x: h.at[lane, r].set(x[:, 0]), hit, again)
+        return hit, open_rays.at[lane, r].set(False)
+
+    out, _ = jax.lax.while_loop(lambda c: jnp.any(c[1]), redo, (hit, ~exact))
     return out, jax.tree.map(lambda _: True, out)
 
 

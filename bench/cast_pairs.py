@@ -5,7 +5,7 @@ concave-cube trials (a debug callback in the cast's batching rule: each call's r
 lanes × rays a lane), prints how many boxes the rays enter, then replays the recorded
 6-ray casts through this tree's cast, the brute force and, with `--against REV`, that
 revision's `hgjax/trial/geometry.py` (which imports nothing of hgjax; e.g. b3cc5f9, the
-cast as (ray, box) pairs, PERFORMANCE.md v13), each jitted once
+cast as (ray, box) pairs, PERFORMANCE.md v14), each jitted once
 and vmapped over the lanes as in the rollout: CPU ms a call, and how many calls' hits
 differ from the brute force's (hit, face; distances beyond 64 ulps).
 

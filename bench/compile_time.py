@@ -86,11 +86,17 @@ def measure(sweep_path: str) -> dict:
 
 def run_fresh(tree: Path, sweep: str) -> dict:
     """`measure` in a fresh process importing hgjax from `tree`, with an empty cache."""
-    with tempfile.TemporaryDirectory(prefix="hgjax-compile-cache-") as cache:
+    return measure_fresh(tree, __file__, [str(tree / sweep)])
+
+
+def measure_fresh(tree: Path, script: str, args: list[str]) -> dict:
+    """`script --measure ARGS` in a fresh process importing hgjax from `tree`, with an
+    empty persistent cache: the JSON of its last line."""
+    with tempfile.TemporaryDirectory(prefix="hgjax-measure-cache-") as cache:
         env = dict(os.environ, PYTHONPATH=str(tree), HGJAX_CACHE=cache)
         env.pop("JAX_COMPILATION_CACHE_DIR", None)
         out = subprocess.run(
-            [sys.executable, __file__, "--measure", str(tree / sweep)],
+            [sys.executable, script, "--measure", *args],
             env=env,
             cwd=tree,
             capture_output=True,
@@ -98,7 +104,8 @@ def run_fresh(tree: Path, sweep: str) -> dict:
             check=False,
         )
     if out.returncode != 0:
-        sys.exit(f"compile_time: the measurement in {tree} failed:\n{out.stderr[-3000:]}")
+        name = Path(script).stem
+        sys.exit(f"{name}: the measurement in {tree} failed:\n{out.stderr[-3000:]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -108,9 +115,20 @@ def export(rev: str, into: Path) -> Path:
         ["git", "-C", str(ROOT), "archive", rev], capture_output=True, check=False
     )
     if archive.returncode != 0:
-        sys.exit(f"compile_time: no revision {rev!r}: {archive.stderr.decode().strip()}")
+        script = Path(sys.argv[0]).stem
+        sys.exit(f"{script}: no revision {rev!r}: {archive.stderr.decode().strip()}")
     subprocess.run(["tar", "-x", "-C", str(into)], input=archive.stdout, check=True)
     return into
+
+
+def trees(against: str | None, tmp: Path) -> dict[str, Path]:
+    """{name: tree}: this checkout, and with `against` that revision exported under
+    `tmp` (or that directory, if it is one)."""
+    found = {"this tree": ROOT}
+    if against:
+        given = Path(against)
+        found[against] = given if given.is_dir() else export(against, tmp)
+    return found
 
 
 def line(name: str, r: dict) -> str:
@@ -135,13 +153,10 @@ def main() -> int:
         print(json.dumps(measure(args.measure)))
         return 0
     with tempfile.TemporaryDirectory(prefix="hgjax-rev-") as tmp:
-        trees = {"this tree": ROOT}
-        if args.against:
-            given = Path(args.against)
-            trees[args.against] = given if given.is_dir() else export(args.against, Path(tmp))
-        runs: dict[str, list[dict]] = {name: [] for name in trees}
+        compared = trees(args.against, Path(tmp))
+        runs: dict[str, list[dict]] = {name: [] for name in compared}
         for _ in range(args.repeat):
-            for name, tree in trees.items():
+            for name, tree in compared.items():
                 r = run_fresh(tree, args.sweep)
                 runs[name].append(r)
                 print(line(name, r), flush=True)

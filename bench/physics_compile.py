@@ -20,13 +20,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from compile_time import measure_fresh, trees  # noqa: E402
+
 SWEEP = "sweeps/quick-physics.toml"
 PARTS = ("trace_s", "lower_s", "compile_s")
 
@@ -104,32 +105,7 @@ def measure(sweep_path: str, obj: str, run: bool) -> dict:
 
 def run_fresh(tree: Path, obj: str, run: bool) -> dict:
     """`measure` in a fresh process importing hgjax from `tree`, with an empty cache."""
-    with tempfile.TemporaryDirectory(prefix="hgjax-physics-compile-") as cache:
-        env = dict(os.environ, PYTHONPATH=str(tree), HGJAX_CACHE=cache)
-        env.pop("JAX_COMPILATION_CACHE_DIR", None)
-        cmd = [sys.executable, __file__, "--measure", str(tree / SWEEP), obj]
-        out = subprocess.run(
-            cmd + (["--run"] if run else []),
-            env=env,
-            cwd=tree,
-            capture_output=True,
-            text=True,
-            check=False,
-        )
-    if out.returncode != 0:
-        sys.exit(f"physics_compile: the measurement in {tree} failed:\n{out.stderr[-3000:]}")
-    return json.loads(out.stdout.strip().splitlines()[-1])
-
-
-def export(rev: str, into: Path) -> Path:
-    """The tree of revision `rev` of this repository, written under `into`."""
-    archive = subprocess.run(
-        ["git", "-C", str(ROOT), "archive", rev], capture_output=True, check=False
-    )
-    if archive.returncode != 0:
-        sys.exit(f"physics_compile: no revision {rev!r}: {archive.stderr.decode().strip()}")
-    subprocess.run(["tar", "-x", "-C", str(into)], input=archive.stdout, check=True)
-    return into
+    return measure_fresh(tree, __file__, [str(tree / SWEEP), obj] + (["--run"] if run else []))
 
 
 def line(name: str, r: dict) -> str:
@@ -162,13 +138,9 @@ def main() -> int:
         return 0
     print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f}")
     with tempfile.TemporaryDirectory(prefix="hgjax-rev-") as tmp:
-        trees = {"this tree": ROOT}
-        if args.against:
-            given = Path(args.against)
-            trees[args.against] = given if given.is_dir() else export(args.against, Path(tmp))
         runs: dict = {}
         for obj in args.objects:
-            for name, tree in trees.items():
+            for name, tree in trees(args.against, Path(tmp)).items():
                 r = run_fresh(tree, obj, args.run)
                 runs[name, obj] = r
                 print(line(name, r), flush=True)

@@ -20,7 +20,7 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from compile_time import ROOT, export  # noqa: E402
+from compile_time import trees  # noqa: E402
 
 
 def run_bench(tree: Path, extra: list[str]) -> dict:
@@ -45,13 +45,10 @@ def main() -> int:
     ap.add_argument("bench_args", nargs="*", help="hgjax bench's arguments (after --)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="hgjax-rev-") as tmp:
-        trees = {"this tree": ROOT}
-        if args.against:
-            given = Path(args.against)
-            trees[args.against] = given if given.is_dir() else export(args.against, Path(tmp))
-        runs: dict[str, list[dict]] = {name: [] for name in trees}
+        compared = trees(args.against, Path(tmp))
+        runs: dict[str, list[dict]] = {name: [] for name in compared}
         for _ in range(args.repeat):
-            for name, tree in trees.items():
+            for name, tree in compared.items():
                 rows = run_bench(tree, args.bench_args)
                 runs[name].append(rows)
                 print(f"{name}: " + ", ".join(

@@ -56,25 +56,36 @@ import is here too, but for a few that run on the host only (tests/test_program_
 checks it)."""
 
 
-@functools.cache
-def traced_files() -> tuple[Path, ...]:
-    """The files of `TRACED`, sorted (Python caches left out)."""
+def files_under(names) -> tuple[Path, ...]:
+    """The files of `names` (folders and files under the package root), sorted, Python
+    caches left out."""
     files = []
-    for name in TRACED:
+    for name in names:
         where = ROOT / name
         found = where.rglob("*") if where.is_dir() else [where]
         files += [f for f in found if f.is_file() and "__pycache__" not in f.parts]
     return tuple(sorted(files))
 
 
-@functools.cache
-def sources_digest() -> str:
-    """sha256 of `traced_files`, names and contents."""
+def digest_of(files) -> str:
+    """sha256 of `files`, names (relative to the package root) and contents."""
     digest = hashlib.sha256()
-    for path in traced_files():
+    for path in files:
         digest.update(f"{path.relative_to(ROOT)}\n".encode())
         digest.update(hashlib.sha256(path.read_bytes()).digest())
     return digest.hexdigest()
+
+
+@functools.cache
+def traced_files() -> tuple[Path, ...]:
+    """The files of `TRACED`."""
+    return files_under(TRACED)
+
+
+@functools.cache
+def sources_digest() -> str:
+    """sha256 of `traced_files`, names and contents."""
+    return digest_of(traced_files())
 
 
 class Unkeyable(Exception):

@@ -53,13 +53,7 @@ to JAX, kept as their values and given back as the same Python numbers."""
 @functools.cache
 def sources_digest() -> str:
     """sha256 of every file under `SOURCES` (Python caches left out), names and contents."""
-    digest = hashlib.sha256()
-    for name in SOURCES:
-        for path in sorted((program_cache.ROOT / name).rglob("*")):
-            if path.is_file() and "__pycache__" not in path.parts:
-                digest.update(f"{path.relative_to(program_cache.ROOT)}\n".encode())
-                digest.update(hashlib.sha256(path.read_bytes()).digest())
-    return digest.hexdigest()
+    return program_cache.digest_of(program_cache.files_under(SOURCES))
 
 
 def key_parts(text: str, chunk_size: int | None, lanes: int | None, devices) -> dict:

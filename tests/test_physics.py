@@ -321,7 +321,8 @@ def test_sensor_noise_tilts_the_sensed_normal_by_its_stated_size(force_noise, to
     draws: the per-axis spread within 5% of that (sampling error 1.6%, the first
     order's neglect ~1e-3), and no mean tilt beyond 4 standard errors."""
     mj = scene.physics_model([trimesh.creation.box(extents=(BOX,) * 3).vertices])
-    phys = physics.make_physics(mj, force_noise=force_noise, torque_noise=torque_noise)
+    phys = physics.make_physics(mj)
+    params = PARAMS.replace(force_noise=force_noise, torque_noise=torque_noise)
     n = np.array([0.6, 0.0, 0.8])
     f = 1.0
     sensordata = np.zeros(mj.nsensordata)
@@ -337,7 +338,7 @@ def test_sensor_noise_tilts_the_sensed_normal_by_its_stated_size(force_noise, to
         ),
     )
     keys = jax.random.split(jax.random.key(7), 4000)
-    _, sensed = jax.jit(jax.vmap(lambda key: physics._sensed(phys, d, key)))(keys)
+    _, sensed = jax.jit(jax.vmap(lambda key: physics._sensed(phys, params, d, key)))(keys)
     sensed = np.asarray(sensed)[:, 0]  # (draws, 3), the first finger's
     t1 = np.array([0.0, 1.0, 0.0])
     t2 = np.cross(n, t1)

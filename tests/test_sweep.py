@@ -238,27 +238,36 @@ def test_sensing_mode_is_geometric_by_default_and_set_per_sweep_or_experiment():
         '[[experiment]]\nid = "a"\nobjects = ["cube"]\n'
         '[[experiment]]\nid = "b"\nobjects = ["cube"]\nsensing = "geometric"\n'
         '[[experiment]]\nid = "c"\nobjects = ["cube"]\n'
-        "sensing = {noise_deg = 2, coacd_threshold = 0.1}\n"
+        "sensing = {force_noise_n = 0.02, torque_noise_nmm = 0.1, coacd_threshold = 0.1}\n"
     )
     a, b, c = sweep.experiments
     assert sweep.sensing == "physics"
     assert (a.sensing, a.coacd_threshold, a.noise_rad) == ("physics", Coacd().threshold, 0.0)
+    assert (a.params().force_noise, a.params().torque_noise) == (0.0, 0.0)
     assert (b.sensing, b.coacd_threshold) == ("geometric", None)
     assert (c.sensing, c.coacd()) == ("physics", Coacd(threshold=0.1))
-    assert c.params().noise_rad == pytest.approx(math.radians(2))
+    assert c.params().force_noise == 0.02
+    assert c.params().torque_noise == pytest.approx(1e-4)  # N m
 
 
-def test_a_sensing_table_inherits_and_a_geometric_experiment_drops_the_threshold():
+def test_a_sensing_table_inherits_and_a_switch_of_mode_drops_the_other_modes_keys():
     sweep = _parse(
-        '[sensing]\nmode = "physics"\nnoise_deg = 1\ncoacd_threshold = 0.2\n'
-        '[[experiment]]\nid = "a"\nobjects = ["cube"]\nsensing = {noise_deg = 3}\n'
-        '[[experiment]]\nid = "b"\nobjects = ["cube"]\nsensing = {mode = "geometric"}\n'
+        '[sensing]\nmode = "physics"\nforce_noise_n = 0.01\ncoacd_threshold = 0.2\n'
+        '[[experiment]]\nid = "a"\nobjects = ["cube"]\nsensing = {torque_noise_nmm = 0.2}\n'
+        '[[experiment]]\nid = "b"\nobjects = ["cube"]\n'
+        'sensing = {mode = "geometric", noise_deg = 1}\n'
     )
     a, b = sweep.experiments
-    assert (a.sensing, a.coacd_threshold) == ("physics", 0.2)
-    assert a.noise_rad == pytest.approx(math.radians(3))
-    assert (b.sensing, b.coacd_threshold) == ("geometric", None)
-    assert b.noise_rad == pytest.approx(math.radians(1))
+    assert (a.sensing, a.coacd_threshold, a.noise_rad) == ("physics", 0.2, 0.0)
+    assert (a.force_noise, a.torque_noise) == (0.01, pytest.approx(2e-4))
+    assert (b.sensing, b.coacd_threshold, b.force_noise, b.torque_noise) == (
+        "geometric", None, 0.0, 0.0)  # fmt: skip
+    assert b.params().noise_rad == pytest.approx(math.radians(1))
+    back = _parse(
+        "[sensing]\nnoise_deg = 2\n"
+        '[[experiment]]\nid = "a"\nobjects = ["cube"]\nsensing = "physics"\n'
+    ).experiments[0]
+    assert (back.sensing, back.noise_rad) == ("physics", 0.0)
 
 
 def test_geometric_sweeps_expand_as_before():
@@ -278,6 +287,11 @@ def test_geometric_sweeps_expand_as_before():
         ('sensing = {mode = "physics", coacd_threshold = 0}', "coacd_threshold must be a number"),
         ('sensing = {mode = "physics", coacd_threshold = true}', "coacd_threshold must be a num"),
         ('sensing = {mode = "physics", pieces = 8}', "unknown key 'pieces'"),
+        ('sensing = {mode = "physics", noise_deg = 2}', "noise_deg applies only to mode = 'geo"),
+        ("sensing = {force_noise_n = 0.1}", "force_noise_n applies only to mode = 'physics'"),
+        ("sensing = {torque_noise_nmm = 0.1}", "torque_noise_nmm applies only to mode = 'ph"),
+        ('sensing = {mode = "physics", force_noise_n = -1}', "force_noise_n must be a non-neg"),
+        ('sensing = {mode = "physics", torque_noise_nmm = inf}', "torque_noise_nmm must be"),
     ],
 )  # fmt: skip
 def test_bad_sensing_is_one_line(sensing, message):
@@ -375,6 +389,7 @@ BAD = [
     ("[sensing]\nnoise_deg = 'x'\n" + EXP, ["noise_deg"]),
     ("[controller]\nstep_size = 0.004\n" + EXP, ["[controller]", "step_size", "step_sizes_mm"]),
     ("[controller]\nnoise_rad = 0.1\n" + EXP, ["noise_rad", "noise_deg"]),
+    ("[controller]\nforce_noise = 0.1\n" + EXP, ["force_noise", "force_noise_n"]),
     ("[controller]\ntaux_f = 0.1\n" + EXP, ["taux_f", "did you mean 'tau_f'"]),
     ("[controller]\ntau_f = 0\n" + EXP, ["tau_f", "positive"]),
     ("[controller]\nbeta = true\n" + EXP, ["beta"]),

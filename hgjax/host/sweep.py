@@ -20,8 +20,10 @@ A sweep is a TOML file (full reference with examples: `sweeps/README.md`)::
 
     [sensing]                     # or the mode alone: sensing = "physics"
     mode = "geometric"            # "geometric" (ray casts on the true mesh) or "physics" (MJX)
-    noise_deg = 0.0               # std of the angular noise on sensed normals, >= 0
-    coacd_threshold = 0.05        # mode = "physics" only: the object's convex pieces
+    noise_deg = 0.0               # geometric only: std of the angular noise on sensed normals
+    coacd_threshold = 0.05        # physics only: the object's convex pieces
+    force_noise_n = 0.0           # physics only: std of the load cells' noise per force axis
+    torque_noise_nmm = 0.0        # physics only: the same per torque axis, N mm
 
     [run]
     chunk_size = 4096             # trials per batched chunk, integer >= 1 (default: by device)
@@ -31,7 +33,7 @@ A sweep is a TOML file (full reference with examples: `sweeps/README.md`)::
     id = "concave_cube"           # required, unique, [a-z0-9_]+
     objects = ["concave_cube"]    # required: built-in names or mesh paths (relative to this file)
     orientations_deg = [0, 45]    # any [defaults] key may be overridden here
-    sensing = {mode = "physics", noise_deg = 2}  # or sensing = "physics"; inherits [sensing]
+    sensing = {mode = "physics", force_noise_n = 0.01}  # or "physics"; inherits [sensing]
 
 Rules. Every key is known: an unknown key or section is refused with a did-you-mean. Numbers
 are finite; booleans are not integers; factor lists are non-empty and free of duplicates,
@@ -44,8 +46,9 @@ named `module:attribute`: it is imported here, with the sweep file's folder on t
 path, and must be a `hgjax.Controller` that runs (`hgjax.host.controllers`).
 `orientations_deg`/`perturb_deg` do not apply to a random pose and `position_sd_mm`
 applies only to one: written in an [[experiment]] where they do not apply, they are
-refused; inherited from [defaults], they are dropped. So is `coacd_threshold`, which
-applies only to physics sensing. Every refusal is a `UserError` of one line naming the
+refused; inherited from [defaults], they are dropped. So are the [sensing] keys of the
+other mode (`noise_deg` is geometric's; `coacd_threshold` and the load-cell noise are
+physics'). Every refusal is a `UserError` of one line naming the
 file and the field.
 
 Cells and trials. An experiment's cells are objects × scales × controllers × step sizes ×
@@ -111,7 +114,13 @@ _FACTOR_DEFAULTS: dict[str, Any] = {
     "position_sd_mm": 3.0,
 }
 _EXPERIMENT_KEYS = ("id", "objects", "controller", "sensing", *_FACTOR_DEFAULTS)
-_CONTROLLER_KEYS = tuple(f for f in FIELDS if f != "noise_rad")
+_SENSING_FIELDS = {
+    "noise_rad": "noise_deg",
+    "force_noise": "force_noise_n",
+    "torque_noise": "torque_noise_nmm",
+}
+"""`ControllerParams` fields set by [sensing], by the key that sets them."""
+_CONTROLLER_KEYS = tuple(f for f in FIELDS if f not in _SENSING_FIELDS)
 _MAY_BE_ZERO = ("dwell", "clearance", "link_margin")
 _INTEGERS = {"recovery_attempts": (0, len(RECOVERY_FACTORS))}
 """[controller] keys that take whole numbers, with their (least, most)."""
@@ -151,6 +160,10 @@ class Experiment:
     coacd_threshold: float | None = None
     """Physics sensing: the CoACD threshold of the objects' convex pieces
     (`scenes.decompose.Coacd`); None for geometric sensing."""
+    force_noise: float = 0.0
+    """Physics sensing: the load cells' force noise, N (`sensing.force_noise_n`)."""
+    torque_noise: float = 0.0
+    """Physics sensing: the load cells' torque noise, N m (`sensing.torque_noise_nmm`)."""
 
     def coacd(self) -> Coacd | None:
         """The decomposition parameters of physics sensing (None: geometric)."""
@@ -158,7 +171,12 @@ class Experiment:
 
     def params(self) -> ControllerParams:
         """The experiment's controller parameters; step size and controller come per trial."""
-        return ControllerParams(**dict(self.controller), noise_rad=self.noise_rad)
+        return ControllerParams(
+            **dict(self.controller),
+            noise_rad=self.noise_rad,
+            force_noise=self.force_noise,
+            torque_noise=self.torque_noise,
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -498,7 +516,7 @@ def _check_name(value: Any, source: str) -> str:
 def _check_controller(table: dict, where: str) -> dict[str, float]:
     for key, hint in (
         ("step_size", "it is set per trial from step_sizes_mm"),
-        ("noise_rad", "set [sensing] noise_deg instead"),
+        *((f, f"set [sensing] {key} instead") for f, key in _SENSING_FIELDS.items()),
     ):
         if key in table:
             raise UserError(f"{where}: {key} cannot be set here: {hint}")
@@ -515,13 +533,26 @@ def _check_controller(table: dict, where: str) -> dict[str, float]:
     return out
 
 
-_SENSING_DEFAULT = {"sensing": "geometric", "noise_rad": 0.0, "coacd_threshold": None}
+_SENSING_DEFAULT = {
+    "sensing": "geometric",
+    "noise_rad": 0.0,
+    "coacd_threshold": None,
+    "force_noise": 0.0,
+    "torque_noise": 0.0,
+}
+_MODE_KEYS = {
+    "geometric": ("noise_deg",),
+    "physics": ("coacd_threshold", "force_noise_n", "torque_noise_nmm"),
+}
+"""The [sensing] keys of each mode: one written where the mode is another is refused;
+inherited by an experiment that switches mode, it is dropped."""
 
 
 def _check_sensing(value: Any, where: str, inherited: dict) -> dict:
     """[sensing] (or an experiment's `sensing`): a mode alone ("physics") or a table of
-    `mode`, `noise_deg` and, for physics, `coacd_threshold`; unset keys inherited. As the
-    `Experiment` fields `sensing`, `noise_rad`, `coacd_threshold`."""
+    `mode` and the mode's own keys (`_MODE_KEYS`); unset keys inherited. As the
+    `Experiment` fields `sensing`, `noise_rad`, `coacd_threshold`, `force_noise`,
+    `torque_noise`."""
     table = {"mode": value} if isinstance(value, str) else value
     if not isinstance(table, dict):
         _fail(
@@ -530,7 +561,7 @@ def _check_sensing(value: Any, where: str, inherited: dict) -> dict:
             "must be a mode (" + " or ".join(map(repr, SENSING)) + ") or a table",
             value,
         )
-    _check_keys(table, ("mode", "noise_deg", "coacd_threshold"), where)
+    _check_keys(table, ("mode", *itertools.chain(*_MODE_KEYS.values())), where)
     out = dict(inherited)
     if "mode" in table:
         mode = table["mode"]
@@ -538,13 +569,21 @@ def _check_sensing(value: Any, where: str, inherited: dict) -> dict:
             hint = _suggest(mode, SENSING) if isinstance(mode, str) else ""
             _fail(where, "mode", f"must be one of {', '.join(map(repr, SENSING))}{hint}", mode)
         out["sensing"] = mode
-    if "noise_deg" in table:
-        out["noise_rad"] = math.radians(_check_number(table["noise_deg"], where, "noise_deg"))
-    if out["sensing"] == "geometric":
-        if "coacd_threshold" in table:
-            _fail(where, "coacd_threshold", "applies only to mode = 'physics'")
-        out["coacd_threshold"] = None
-        return out
+    mode = out["sensing"]
+    for other, keys in _MODE_KEYS.items():
+        for key in keys:
+            if other != mode and key in table:
+                _fail(where, key, f"applies only to mode = {other!r}")
+    if mode == "geometric":
+        if "noise_deg" in table:
+            out["noise_rad"] = math.radians(_check_number(table["noise_deg"], where, "noise_deg"))
+        return {**out, "coacd_threshold": None, "force_noise": 0.0, "torque_noise": 0.0}
+    out["noise_rad"] = 0.0
+    if "force_noise_n" in table:
+        out["force_noise"] = _check_number(table["force_noise_n"], where, "force_noise_n")
+    if "torque_noise_nmm" in table:
+        nmm = _check_number(table["torque_noise_nmm"], where, "torque_noise_nmm")
+        out["torque_noise"] = nmm / 1000.0
     if "coacd_threshold" in table:
         th = table["coacd_threshold"]
         if not (_is_number(th) and 0 < th <= 1):

@@ -50,7 +50,14 @@ class ControllerParams:
     t_max: float = 400.0
     """Simulated time after which a trial times out (s)."""
     noise_rad: float = 0.0
-    """Standard deviation of Gaussian angular noise on each sensed normal (rad)."""
+    """Geometric sensing: standard deviation of Gaussian angular noise on each sensed
+    normal (rad)."""
+    force_noise: float = 0.0
+    """Physics sensing: standard deviation of Gaussian noise on each force component a
+    fingertip load cell reads (N)."""
+    torque_noise: float = 0.0
+    """Physics sensing: standard deviation of Gaussian noise on each torque component a
+    fingertip load cell reads (N m)."""
     ik_tol: float = 5.0e-4
     """A fingertip farther than this from its IK target is unreachable (m)."""
     link_margin: float = 0.001

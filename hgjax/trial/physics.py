@@ -85,13 +85,10 @@ class Physics(NamedTuple):
     object_body: jnp.ndarray  # () int32
     object_qpos: jnp.ndarray  # () int32 first qpos of the object's free joint
     object_dof: jnp.ndarray  # () int32 first dof of the object's free joint
-    force_noise: jnp.ndarray  # () N, std of Gaussian noise on each force component
-    torque_noise: jnp.ndarray  # () N m, std of Gaussian noise on each torque component
 
 
-def make_physics(mj_model: mujoco.MjModel, *, force_noise=0.0, torque_noise=0.0) -> Physics:
-    """The `Physics` of a model built by `scenes.physics.physics_model`; sensor noise
-    (standard deviations, N and N m) off by default."""
+def make_physics(mj_model: mujoco.MjModel) -> Physics:
+    """The `Physics` of a model built by `scenes.physics.physics_model`."""
     name = lambda t, n: mujoco.mj_name2id(mj_model, t, n)  # noqa: E731
     hand_m = scene.centre_hand_model()
     centres = [name(mujoco.mjtObj.mjOBJ_SITE, s) for s in scene.CENTRE_SITES]
@@ -118,8 +115,6 @@ def make_physics(mj_model: mujoco.MjModel, *, force_noise=0.0, torque_noise=0.0)
         object_body=jnp.int32(name(mujoco.mjtObj.mjOBJ_BODY, scene.OBJECT_BODY)),
         object_qpos=jnp.int32(mj_model.jnt_qposadr[joint]),
         object_dof=jnp.int32(mj_model.jnt_dofadr[joint]),
-        force_noise=jnp.asarray(force_noise, float),
-        torque_noise=jnp.asarray(torque_noise, float),
     )
 
 
@@ -178,12 +173,14 @@ def _load(phys: Physics, d: mjx.Data):
     )
 
 
-def _sensed(phys: Physics, d: mjx.Data, key):
-    """The contact each load cell reads (x, n (k, 3)), with the sensor noise."""
+def _sensed(phys: Physics, params: ControllerParams, d: mjx.Data, key):
+    """The contact each load cell reads (x, n (k, 3)), with the sensor noise of
+    `params.force_noise` and `params.torque_noise` (`params.noise_rad` is geometric
+    sensing's)."""
     force, torque = _load(phys, d)
     kf, kt = jax.random.split(key)
-    force = force + phys.force_noise * jax.random.normal(kf, force.shape, force.dtype)
-    torque = torque + phys.torque_noise * jax.random.normal(kt, torque.shape, torque.dtype)
+    force = force + params.force_noise * jax.random.normal(kf, force.shape, force.dtype)
+    torque = torque + params.torque_noise * jax.random.normal(kt, torque.shape, torque.dtype)
     x, n, _ = contact_from_wrench(force, torque, d.site_xpos[phys.centre_site], scene.TIP_RADIUS)
     return x, n
 
@@ -362,7 +359,7 @@ def touch(model, params, pose, at: Contact, motion: _Motion, move, key) -> Touch
     phys = model.physics
     d = motion.d
     nq = phys.hand.lower.shape[0]
-    x, n = _sensed(phys, d, key)
+    x, n = _sensed(phys, params, d, key)
     pts = kinematics.link_points(phys.hand, d.qpos[:nq])
     clear = links_clear(model, params, pose, pts)
     ok = move & motion.touched & clear

@@ -6,10 +6,11 @@ that experiment's trials as one batch (physics steps as one batch, `runner`), tr
 lowered and XLA-compiled in a fresh process with no persistent cache. Beside the times:
 the lowered program's size (StableHLO characters and ops) and how many times it calls
 MJX's collision driver, a count of `mjx.step` call sites' worth of collision code. With
-`--run` the compiled program also runs and prints each trial's outcome, probes, time and
-held, so two revisions' outcomes can be compared. With `--against REV` the same
-measurement runs on that revision (`git archive` into a temporary directory, or REV a
-directory holding the tree), alternating, and the ratios are printed.
+`--run` the compiled program also runs and prints each trial's outcome, probes, time,
+held, sensed normals and contact points, so two revisions' outcomes can be compared.
+With `--against REV` the same measurement runs on that revision (`git archive` into a
+temporary directory, or REV a directory holding the tree), alternating, and the ratios
+are printed.
 
 Usage:
   python bench/physics_compile.py [--objects cube concave_cube] [--run] [--against REV]
@@ -89,14 +90,16 @@ def measure(sweep_path: str, obj: str, run: bool) -> dict:
                 "time_s": float(t),
                 "held": None if res.held is None else bool(h),
                 "n": np.asarray(n).round(5).tolist(),
+                "x_mm": (1000 * np.asarray(x)).round(2).tolist(),
             }
-            for c, o, p, t, h, n in zip(
+            for c, o, p, t, h, n, x in zip(
                 rows["controller"],
                 res.outcome,
                 res.n_probes,
                 res.time_s,
                 res.outcome if res.held is None else res.held,
                 res.n,
+                res.x,
                 strict=True,
             )
         ]
@@ -121,7 +124,7 @@ def line(name: str, r: dict) -> str:
         for t in r["trials_out"]:
             text += (
                 f"\n    {t['controller']:<9} {t['outcome']:<20} probes {t['probes']:3d} "
-                f"t {t['time_s']:8.4f} s held {t['held']}  n {t['n']}"
+                f"t {t['time_s']:8.4f} s held {t['held']}  n {t['n']}  x (mm) {t['x_mm']}"
             )
     return text
 

@@ -21,7 +21,7 @@ missed approach is not done here: such a probe fails and the state machine recov
 Every motion — the first touch, a probe, the hold's squeeze and each push — is a `Plan`
 (its setpoint schedule, guard and length as data) that `run` steps: the only `mjx.step`
 of the trial, so a program compiles MJX's step (a collision function per object piece)
-once, however many motions it makes (`rollout._simulate_physics` runs a whole trial as
+once, however many motions it makes (`rollout._batch_physics` runs whole trials as
 one loop of plans; `first_touch`, `probe` and `hold` run one plan each).
 
 Every function is for one trial and takes the model first; `model.physics` is the

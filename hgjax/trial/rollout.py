@@ -358,15 +358,16 @@ def finish(model: Model, params: ControllerParams, inputs: TrialInputs, s: Trial
 
 def simulate(model: Model, params: ControllerParams, inputs: TrialInputs) -> Result:
     """One whole trial, from the open hand to its outcome."""
-    if model.sensing == "physics":
-        return _simulate_physics(model, params, inputs)
+    if model.sensing == "physics":  # written over a batch (`_batch_physics`): a batch of one
+        one = _batch_physics(model, params, jax.tree.map(lambda x: x[None], inputs))
+        return jax.tree.map(lambda x: x[0], one)
     s = init(model, params, inputs)
     s = jax.lax.while_loop(running, lambda s: step(model, params, inputs, s), s)
     return finish(model, params, inputs, s)
 
 
 FIRST, PROBE, SETTLE, PUSH = 0, 1, 2, 3
-"""A physics trial's stages (`_simulate_physics`): the first touch, a probe, the hold's
+"""A physics trial's stages (`_turn`): the first touch, a probe, the hold's
 squeeze, then its pushes PUSH … PUSH + physics.PUSHES − 1; END after the last."""
 END = PUSH + physics.PUSHES
 
@@ -380,62 +381,27 @@ class _Physics(NamedTuple):
     held: jnp.ndarray  # () bool no push has moved the object past the tolerance yet
 
 
-def _simulate_physics(model: Model, params: ControllerParams, inputs: TrialInputs) -> Result:
-    """`init`, `step` until the end and `finish` in physics sensing, as one loop of
-    motions whose body steps MJX at one place (`physics.run`): each turn plans every
-    stage's motion, runs the stage's, and applies its outcome. MJX's step (a collision
-    function per object piece) is most of the program, so one call site compiles one
-    copy instead of one per motion; under `vmap` every stage's plan is computed each
-    turn (IK and the law, cheap beside a motion's steps)."""
+class _Fixed(NamedTuple):
+    """What a physics trial's motions share: its pose, its first touch's noise keys, the
+    open hand and whether that hand's links are clear of the object."""
+
+    pose: Pose
+    key: jnp.ndarray  # the trial's state's key (`_started`)
+    first_key: jnp.ndarray  # the first touch's sensor noise
+    opening: Contact
+    clear: jnp.ndarray  # () bool
+
+
+def _physics_start(model: Model, params: ControllerParams, inputs: TrialInputs):
+    """A physics trial before its first touch, (`_Fixed`, `_Physics`): the trial a
+    placeholder of the shapes and dtypes a touch gives (contacts in the promotion of the
+    open hand's and MJX's, MJX's time)."""
     phys = model.physics
     pose = _pose(inputs)
-    key0, sub0 = jax.random.split(sensing.noise_key(inputs.seed))
+    key, first_key = jax.random.split(sensing.noise_key(inputs.seed))
     opening = physics.opening(phys)
+    fixed = _Fixed(pose, key, first_key, opening, physics.open_clear(model, params, pose))
     k = opening.x.shape[0]
-    clear = physics.open_clear(model, params, pose)
-    pick = lambda c, a, b: jax.tree.map(lambda u, v: jnp.where(c, u, v), a, b)  # noqa: E731
-
-    def turn(c: _Physics) -> _Physics:
-        s, stage = c.s, c.stage
-        first, probing = stage == FIRST, stage == PROBE
-        command = _command(model, params, inputs, s)
-        at = pick(first, opening, s.at)
-        move = jnp.where(first, True, command.move)
-        d = physics.rest(phys, pose, at.q)
-        settle = physics.settle_plan(phys, d, s.at)
-        plans = [
-            physics.first_plan(phys),
-            physics.probe_plan(phys, params, d, at, command.dx, move),
-            settle,
-            physics.push_plan(settle),
-        ]
-        plan = jax.tree.map(lambda *p: jnp.stack(p)[jnp.minimum(stage, PUSH)], *plans)
-        pushing = stage >= PUSH
-        start = pick(
-            pushing,
-            physics.pushed(phys, c.squeezed, physics.push(jnp.maximum(stage - PUSH, 0))),
-            d.replace(ctrl=plan.hold),
-        )
-        motion = physics.run(phys, params, start, plan)
-        touch = physics.touch(
-            model, params, pose, at, motion, move, jnp.where(first, sub0, command.probe_key)
-        )
-        after = pick(
-            first,
-            _started(model, params, key0, touch, touch.at.n, clear),
-            _advance(params, s, command, touch, touch.at.n),
-        )
-        s = pick(first | probing, after, s)
-        held = c.held & ~(pushing & (physics.moved(phys, motion.d, pose) >= physics.HOLD_TOLERANCE))
-        searched = jnp.where(running(s), PROBE, jnp.where(s.outcome == Outcome.DONE, SETTLE, END))
-        stage = jnp.select(
-            [first | probing, stage == SETTLE, held], [searched, PUSH, stage + 1], END
-        )
-        squeezed = pick(pushing, c.squeezed, physics.released(phys, motion.d, start))
-        return _Physics(s=s, stage=stage.astype(jnp.int32), squeezed=squeezed, held=held)
-
-    # Before the first touch the trial is a placeholder of the shapes and dtypes a touch
-    # gives: contacts in the promotion of the open hand's and MJX's, MJX's time.
     blank = physics.mjx.make_data(phys.model)
     real = jnp.result_type(opening.x, blank.site_xpos)
     none = probe.Touch(
@@ -446,18 +412,86 @@ def _simulate_physics(model: Model, params: ControllerParams, inputs: TrialInput
         time=jnp.int32(0) * phys.model.opt.timestep,
     )
     c = _Physics(
-        s=_started(model, params, key0, none, none.at.n, clear),
+        s=_started(model, params, key, none, none.at.n, fixed.clear),
         stage=jnp.int32(FIRST),
         squeezed=blank,
         held=jnp.asarray(True),
     )
-    c = jax.lax.while_loop(lambda c: c.stage < END, turn, c)
-    res = result(inputs, c.s)
+    return fixed, c
+
+
+def _pick(c, a, b):
+    return jax.tree.map(lambda u, v: jnp.where(c, u, v), a, b)
+
+
+def _turn(model: Model, params: ControllerParams, inputs: TrialInputs, fixed: _Fixed, c: _Physics):
+    """One motion of a physics trial, the stage's (`init`'s first touch, `step`'s probe,
+    the hold's squeeze or a push), and its outcome applied. Every stage's plan is
+    computed (IK and the law, cheap beside a motion's steps) and the stage's is run, so
+    MJX's step (a collision function per object piece, most of the program) has one
+    call site (`physics.run`)."""
+    phys = model.physics
+    pose = fixed.pose
+    s, stage = c.s, c.stage
+    first, probing = stage == FIRST, stage == PROBE
+    command = _command(model, params, inputs, s)
+    at = _pick(first, fixed.opening, s.at)
+    move = jnp.where(first, True, command.move)
+    d = physics.rest(phys, pose, at.q)
+    settle = physics.settle_plan(phys, d, s.at)
+    plans = [
+        physics.first_plan(phys),
+        physics.probe_plan(phys, params, d, at, command.dx, move),
+        settle,
+        physics.push_plan(settle),
+    ]
+    plan = jax.tree.map(lambda *p: jnp.stack(p)[jnp.minimum(stage, PUSH)], *plans)
+    pushing = stage >= PUSH
+    start = _pick(
+        pushing,
+        physics.pushed(phys, c.squeezed, physics.push(jnp.maximum(stage - PUSH, 0))),
+        d.replace(ctrl=plan.hold),
+    )
+    motion = physics.run(phys, params, start, plan)
+    noise = jnp.where(first, fixed.first_key, command.probe_key)
+    touch = physics.touch(model, params, pose, at, motion, move, noise)
+    after = _pick(
+        first,
+        _started(model, params, fixed.key, touch, touch.at.n, fixed.clear),
+        _advance(params, s, command, touch, touch.at.n),
+    )
+    s = _pick(first | probing, after, s)
+    held = c.held & ~(pushing & (physics.moved(phys, motion.d, pose) >= physics.HOLD_TOLERANCE))
+    searched = jnp.where(running(s), PROBE, jnp.where(s.outcome == Outcome.DONE, SETTLE, END))
+    stage = jnp.select([first | probing, stage == SETTLE, held], [searched, PUSH, stage + 1], END)
+    squeezed = _pick(pushing, c.squeezed, physics.released(phys, motion.d, start))
+    return _Physics(s=s, stage=stage.astype(jnp.int32), squeezed=squeezed, held=held)
+
+
+def _batch_physics(model: Model, params: ControllerParams, inputs: TrialInputs) -> Result:
+    """`init`, `step` until the end and `finish` of a batch of physics trials (leading
+    axis of `inputs`), as one loop of motions (`_turn`) over the batch until every
+    trial has reached END; a trial that has keeps its state.
+
+    This is what `vmap` of the loop of one trial computes, written over the batch: vmap
+    batches a while loop's body once to find which carries the lanes share, then again
+    for the program, and each pass walks MJX's step (half the physics program's trace,
+    `bench/physics_compile.py`)."""
+    fixed, c = jax.vmap(_physics_start, in_axes=(None, None, 0))(model, params, inputs)
+    lanes = jax.vmap(_turn, in_axes=(None, None, 0, 0, 0))
+
+    def turn(c: _Physics) -> _Physics:
+        return jax.vmap(_pick)(c.stage < END, lanes(model, params, inputs, fixed, c), c)
+
+    c = jax.lax.while_loop(lambda c: jnp.any(c.stage < END), turn, c)
+    res = jax.vmap(result)(inputs, c.s)
     return res._replace(held=c.held & (res.outcome == Outcome.DONE))
 
 
 def batch(model: Model, params: ControllerParams, inputs: TrialInputs) -> Result:
     """`simulate` over a batch of trials (leading axis of `inputs`)."""
+    if model.sensing == "physics":
+        return _batch_physics(model, params, inputs)
     return jax.vmap(simulate, in_axes=(None, None, 0))(model, params, inputs)
 
 

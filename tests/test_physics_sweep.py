@@ -1,14 +1,12 @@
 """Physics sensing in a sweep: its own programs, its `held` column, its table in the
-report, and a tiny quick-physics run end to end."""
+report, and a tiny physics sweep run end to end."""
 
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import pytest
 
 from hgjax.analysis.report import _held_table
 from hgjax.host.columns import result_columns
@@ -16,8 +14,6 @@ from hgjax.host.runner import program_groups
 from hgjax.host.sweep import expand, parse_sweep
 from hgjax.trial import rollout
 from scenes.decompose import Coacd
-
-QUICK_PHYSICS = Path(__file__).resolve().parent.parent / "sweeps" / "quick-physics.toml"
 
 MIXED = """
 [defaults]
@@ -91,26 +87,57 @@ def test_the_report_counts_held_grasps_among_done_ones():
     assert _held_table(g.assign(held=np.nan)) == []
 
 
-@pytest.mark.slow
-def test_a_tiny_quick_physics_runs_end_to_end(tmp_path):
-    """quick-physics at one trial a cell and one controller, through the command: physics
-    trials have `held`, geometric ones none, and the report shows it. Slow: each physics
-    program's compile took minutes on the 2-core CPU (README "Physics sensing")."""
-    text = QUICK_PHYSICS.read_text().replace("trials = 2", "trials = 1")
-    text = text.replace('controllers = ["convex", "switching"]', 'controllers = ["switching"]')
+TINY_PHYSICS = """
+[defaults]
+trials = 1
+controllers = ["switching"]
+step_sizes_mm = [4]
+orientations_deg = [0, 45]
+[sensing]
+mode = "physics"
+force_noise_n = 0.01
+torque_noise_nmm = 0.05
+[[experiment]]
+id = "cube_physics"
+objects = ["cube"]
+[[experiment]]
+id = "cube"
+objects = ["cube"]
+sensing = "geometric"
+"""
+
+
+def test_a_tiny_physics_sweep_runs_end_to_end(tmp_path):
+    """A physics experiment with the load cells' noise beside its geometric twin, through
+    the command: physics trials have `held`, geometric ones none, the report shows it,
+    and the noise moves the sensed normals off the noiseless program's (the same
+    compiled program: the noise is data)."""
     sweep = tmp_path / "tiny-physics.toml"
-    sweep.write_text(text)
+    quiet = tmp_path / "quiet-physics.toml"
+    sweep.write_text(TINY_PHYSICS)
+    quiet.write_text(TINY_PHYSICS.replace("force_noise_n = 0.01\ntorque_noise_nmm = 0.05\n", ""))
     env = {**os.environ, "HGJAX_CACHE": str(tmp_path / "cache")}
-    out = tmp_path / "run"
-    done = subprocess.run(
-        [sys.executable, "-m", "hgjax.cli", "run", str(sweep), "--out", str(out),
-         "--no-pictures", "--no-progress"],
-        capture_output=True, text=True, env=env, timeout=600,
-    )  # fmt: skip
-    assert done.returncode == 0, done.stderr[-2000:]
-    table = pd.read_parquet(out / "trials.parquet")
-    physics = table["experiment"].str.endswith("_physics")
+    tables = {}
+    for path in (sweep, quiet):
+        out = tmp_path / path.stem
+        done = subprocess.run(
+            [sys.executable, "-m", "hgjax.cli", "run", str(path), "--out", str(out),
+             "--no-pictures", "--no-progress"],
+            capture_output=True, text=True, env=env, timeout=600,
+        )  # fmt: skip
+        assert done.returncode == 0, done.stderr[-2000:]
+        tables[path.stem] = pd.read_parquet(out / "trials.parquet")
+    table = tables["tiny-physics"]
+    physics = table["experiment"] == "cube_physics"  # the geometric twin has no load cell:
     assert table.loc[physics, "held"].notna().all()
     assert table.loc[~physics, "held"].isna().all()
     assert not table.loc[physics & ~table["success"], "held"].astype(bool).any()
-    assert "### Held" in (out / "report.md").read_text()
+    assert "### Held" in (tmp_path / "tiny-physics" / "report.md").read_text()
+    columns = [f"normal_{finger}_{axis}" for finger in "rl" for axis in "xyz"]
+    normals = [
+        t.loc[t["experiment"] == "cube_physics", columns].to_numpy().reshape(-1, 2, 3)
+        for t in (table, tables["quiet-physics"])
+    ]
+    tilt = np.degrees(np.arccos(np.clip(np.sum(normals[0] * normals[1], axis=-1), -1, 1)))
+    assert 0.05 < tilt.max() < 10, tilt  # σ 0.01 N on a ~1 N press: about half a degree
+    pd.testing.assert_frame_equal(table[~physics], tables["quiet-physics"][~physics])

@@ -292,8 +292,10 @@ def test_a_box_pinched_across_parallel_faces_holds_and_a_slippery_one_does_not()
     squeeze (two fingers of ~0.92 N) can bear 1.8 N along the faces and the soft
     fingers' torsion the push's moment about the contacts' line, so the 0.5 N pushes
     must not move it (held); at μ = 0.05 friction bears 0.09 N, under the 0.5 N pushes
-    along the faces, so the box must slide out (not held). Coulomb's bound decides each
-    case by a factor of 3.6 or more, far from the tolerance's compliance."""
+    along the faces, so the box must slide out (not held); and so at μ = 1 must it when
+    the hold test squeezes with 0.05 N (`hold_squeeze`): friction bears 0.1 N. Coulomb's
+    bound decides each case by a factor of 3.6 or more, far from the tolerance's
+    compliance."""
     rot = Rotation.from_rotvec([0.0, np.radians(4.0), 0.0])
     pose = Pose(rot=jnp.asarray(rot.as_matrix()), pos=jnp.zeros(3), obj=jnp.int32(0))
     first, hold = jax.jit(physics.first_touch), jax.jit(physics.hold)
@@ -304,7 +306,9 @@ def test_a_box_pinched_across_parallel_faces_holds_and_a_slippery_one_does_not()
         assert bool(clear) and np.all(touch.ok)
         assert np.all(np.abs(np.asarray(touch.at.x)[:, 2]) > 0.003)  # off the centre
         held[friction] = bool(hold(model, PARAMS, pose, touch.at))
-    assert held == {1.0: True, 0.05: False}
+        if friction == 1.0:
+            weak = bool(hold(model, PARAMS.replace(hold_squeeze=0.05), pose, touch.at))
+    assert (held, weak) == ({1.0: True, 0.05: False}, False)
 
 
 # ------------------------------------------------------------------ sensor noise

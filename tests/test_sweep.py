@@ -248,6 +248,9 @@ def test_sensing_mode_is_geometric_by_default_and_set_per_sweep_or_experiment():
     assert (c.sensing, c.coacd()) == ("physics", Coacd(threshold=0.1))
     assert c.params().force_noise == 0.02
     assert c.params().torque_noise == pytest.approx(1e-4)  # N m
+    assert (a.params().hold_squeeze, b.params().hold_squeeze) == (1.0, 1.0)
+    squeeze = _parse('sensing = {mode = "physics", hold_squeeze_n = 3}\n' + MINIMAL)
+    assert squeeze.experiments[0].params().hold_squeeze == 3.0
 
 
 def test_a_sensing_table_inherits_and_a_switch_of_mode_drops_the_other_modes_keys():
@@ -292,6 +295,8 @@ def test_geometric_sweeps_expand_as_before():
         ("sensing = {torque_noise_nmm = 0.1}", "torque_noise_nmm applies only to mode = 'ph"),
         ('sensing = {mode = "physics", force_noise_n = -1}', "force_noise_n must be a non-neg"),
         ('sensing = {mode = "physics", torque_noise_nmm = inf}', "torque_noise_nmm must be"),
+        ("sensing = {hold_squeeze_n = 2}", "hold_squeeze_n applies only to mode = 'physics'"),
+        ('sensing = {mode = "physics", hold_squeeze_n = 0}', "hold_squeeze_n must be a positive"),
     ],
 )  # fmt: skip
 def test_bad_sensing_is_one_line(sensing, message):
@@ -390,6 +395,7 @@ BAD = [
     ("[controller]\nstep_size = 0.004\n" + EXP, ["[controller]", "step_size", "step_sizes_mm"]),
     ("[controller]\nnoise_rad = 0.1\n" + EXP, ["noise_rad", "noise_deg"]),
     ("[controller]\nforce_noise = 0.1\n" + EXP, ["force_noise", "force_noise_n"]),
+    ("[controller]\nhold_squeeze = 2\n" + EXP, ["hold_squeeze", "hold_squeeze_n"]),
     ("[controller]\ntaux_f = 0.1\n" + EXP, ["taux_f", "did you mean 'tau_f'"]),
     ("[controller]\ntau_f = 0\n" + EXP, ["tau_f", "positive"]),
     ("[controller]\nbeta = true\n" + EXP, ["beta"]),

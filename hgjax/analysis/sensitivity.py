@@ -58,11 +58,12 @@ def _settings(exp: Experiment) -> dict[str, float]:
     from hgjax.trial.params import FIELDS  # loaded with the sweep already
 
     params = exp.params()
-    sensing = ("noise_rad", "force_noise", "torque_noise")
+    sensing = ("noise_rad", "force_noise", "torque_noise", "hold_squeeze")
     out = {f: float(getattr(params, f)) for f in FIELDS if f not in sensing}
     out["noise_deg"] = math.degrees(params.noise_rad)
     out["force_noise_n"] = params.force_noise
     out["torque_noise_nmm"] = params.torque_noise * 1000.0
+    out["hold_squeeze_n"] = params.hold_squeeze
     return out
 
 

@@ -24,6 +24,7 @@ A sweep is a TOML file (full reference with examples: `sweeps/README.md`)::
     coacd_threshold = 0.05        # physics only: the object's convex pieces
     force_noise_n = 0.0           # physics only: std of the load cells' noise per force axis
     torque_noise_nmm = 0.0        # physics only: the same per torque axis, N mm
+    hold_squeeze_n = 1.0          # physics only: the hold test's squeeze per finger, N
 
     [run]
     chunk_size = 4096             # trials per batched chunk, integer >= 1 (default: by device)
@@ -118,6 +119,7 @@ _SENSING_FIELDS = {
     "noise_rad": "noise_deg",
     "force_noise": "force_noise_n",
     "torque_noise": "torque_noise_nmm",
+    "hold_squeeze": "hold_squeeze_n",
 }
 """`ControllerParams` fields set by [sensing], by the key that sets them."""
 _CONTROLLER_KEYS = tuple(f for f in FIELDS if f not in _SENSING_FIELDS)
@@ -164,6 +166,8 @@ class Experiment:
     """Physics sensing: the load cells' force noise, N (`sensing.force_noise_n`)."""
     torque_noise: float = 0.0
     """Physics sensing: the load cells' torque noise, N m (`sensing.torque_noise_nmm`)."""
+    hold_squeeze: float = 1.0
+    """Physics sensing: the hold test's squeeze, N (`sensing.hold_squeeze_n`)."""
 
     def coacd(self) -> Coacd | None:
         """The decomposition parameters of physics sensing (None: geometric)."""
@@ -176,6 +180,7 @@ class Experiment:
             noise_rad=self.noise_rad,
             force_noise=self.force_noise,
             torque_noise=self.torque_noise,
+            hold_squeeze=self.hold_squeeze,
         )
 
 
@@ -539,10 +544,11 @@ _SENSING_DEFAULT = {
     "coacd_threshold": None,
     "force_noise": 0.0,
     "torque_noise": 0.0,
+    "hold_squeeze": ControllerParams().hold_squeeze,
 }
 _MODE_KEYS = {
     "geometric": ("noise_deg",),
-    "physics": ("coacd_threshold", "force_noise_n", "torque_noise_nmm"),
+    "physics": ("coacd_threshold", "force_noise_n", "torque_noise_nmm", "hold_squeeze_n"),
 }
 """The [sensing] keys of each mode: one written where the mode is another is refused;
 inherited by an experiment that switches mode, it is dropped."""
@@ -552,7 +558,7 @@ def _check_sensing(value: Any, where: str, inherited: dict) -> dict:
     """[sensing] (or an experiment's `sensing`): a mode alone ("physics") or a table of
     `mode` and the mode's own keys (`_MODE_KEYS`); unset keys inherited. As the
     `Experiment` fields `sensing`, `noise_rad`, `coacd_threshold`, `force_noise`,
-    `torque_noise`."""
+    `torque_noise`, `hold_squeeze`."""
     table = {"mode": value} if isinstance(value, str) else value
     if not isinstance(table, dict):
         _fail(
@@ -577,13 +583,17 @@ def _check_sensing(value: Any, where: str, inherited: dict) -> dict:
     if mode == "geometric":
         if "noise_deg" in table:
             out["noise_rad"] = math.radians(_check_number(table["noise_deg"], where, "noise_deg"))
-        return {**out, "coacd_threshold": None, "force_noise": 0.0, "torque_noise": 0.0}
+        unused = ("coacd_threshold", "force_noise", "torque_noise", "hold_squeeze")
+        return {**out, **{k: _SENSING_DEFAULT[k] for k in unused}}
     out["noise_rad"] = 0.0
     if "force_noise_n" in table:
         out["force_noise"] = _check_number(table["force_noise_n"], where, "force_noise_n")
     if "torque_noise_nmm" in table:
         nmm = _check_number(table["torque_noise_nmm"], where, "torque_noise_nmm")
         out["torque_noise"] = nmm / 1000.0
+    if "hold_squeeze_n" in table:
+        squeeze = _check_number(table["hold_squeeze_n"], where, "hold_squeeze_n", positive=True)
+        out["hold_squeeze"] = squeeze
     if "coacd_threshold" in table:
         th = table["coacd_threshold"]
         if not (_is_number(th) and 0 < th <= 1):

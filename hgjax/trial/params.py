@@ -58,6 +58,9 @@ class ControllerParams:
     torque_noise: float = 0.0
     """Physics sensing: standard deviation of Gaussian noise on each torque component a
     fingertip load cell reads (N m)."""
+    hold_squeeze: float = 1.0
+    """Physics sensing: the force each finger presses along its sensed normal in the hold
+    test after a done grasp (N); the search's own presses are the law's unit force."""
     ik_tol: float = 5.0e-4
     """A fingertip farther than this from its IK target is unreachable (m)."""
     link_margin: float = 0.001

@@ -470,11 +470,11 @@ def push(i) -> jnp.ndarray:
     return (jnp.concatenate([jnp.eye(3), -jnp.eye(3)]) * HOLD_FORCE)[i]
 
 
-def settle_plan(phys: Physics, d: mjx.Data, at: Contact) -> Plan:
+def settle_plan(phys: Physics, params: ControllerParams, d: mjx.Data, at: Contact) -> Plan:
     """The `Plan` of the hold's squeeze, with d the data at rest at `at.q`: the fingers
-    press along their sensed normals with `PRESS_FORCE` for `SETTLE_STEPS`, the object
-    held."""
-    hold = _press(phys, d, -at.n, PRESS_FORCE)
+    press along their sensed normals with `params.hold_squeeze` for `SETTLE_STEPS`, the
+    object held."""
+    hold = _press(phys, d, -at.n, params.hold_squeeze)
     k = at.x.shape[0]
     return _plan(hold, hold[None], jnp.zeros(1, hold.dtype), 0, jnp.zeros(k, bool), SETTLE_STEPS)
 
@@ -504,15 +504,15 @@ def moved(phys: Physics, d: mjx.Data, pose: Pose) -> jnp.ndarray:
 def hold(model, params: ControllerParams, pose: Pose, at: Contact) -> jnp.ndarray:
     """Whether the grasp at `at` holds the object: () bool.
 
-    The fingers press along their sensed normals with `PRESS_FORCE` and settle with the
-    object still held (`settle_plan`); then the object is let go and pushed with
-    `HOLD_FORCE` along ±x, ±y, ±z in turn (each from the settled state) for
+    The fingers press along their sensed normals with `params.hold_squeeze` and settle
+    with the object still held (`settle_plan`); then the object is let go and pushed
+    with `HOLD_FORCE` along ±x, ±y, ±z in turn (each from the settled state) for
     `HOLD_STEPS`. It holds if the object's centre moved less than `HOLD_TOLERANCE`
     under every push.
     """
     phys = model.physics
     d0 = rest(phys, pose, at.q)
-    plan = settle_plan(phys, d0, at)
+    plan = settle_plan(phys, params, d0, at)
     d0 = d0.replace(ctrl=plan.hold)
     start = released(phys, run(phys, params, d0, plan).d, d0)
 

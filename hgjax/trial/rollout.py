@@ -438,7 +438,7 @@ def _turn(model: Model, params: ControllerParams, inputs: TrialInputs, fixed: _F
     at = _pick(first, fixed.opening, s.at)
     move = jnp.where(first, True, command.move)
     d = physics.rest(phys, pose, at.q)
-    settle = physics.settle_plan(phys, d, s.at)
+    settle = physics.settle_plan(phys, params, d, s.at)
     plans = [
         physics.first_plan(phys),
         physics.probe_plan(phys, params, d, at, command.dx, move),

@@ -3,9 +3,11 @@
 The box of tests/test_physics.py (50 mm) is pinched between the fingertips on a line
 `--offsets` millimetres above its centre (the trial's first touch on quick-physics's cube
 met it 4.5 mm off), squeezed by setpoints 2 mm inside its faces for 60 steps with the
-object held, then let go and pushed with `physics.HOLD_FORCE` along ±x, ±y, ±z for
-`physics.HOLD_STEPS` steps, each from the squeezed state. Printed: the box centre's
-displacement after 25, 50 and 100 steps of each push, for the contact model of
+object held, then let go for `physics.HOLD_STEPS` steps, each time from the squeezed
+state: once unpushed ("none"), then pushed with `physics.HOLD_FORCE` along ±x, ±y, ±z.
+Printed: the box centre's displacement after 25, 50 and 100 steps of each (the unpushed
+release's from where the box was held, each push's from the unpushed release at the same
+step, as `physics.hold` measures), for the contact model of
 `scenes.physics` and for the one before it (point contacts, pyramidal cones, impratio 1).
 A displacement that keeps growing is slip; one that stops is the servos' and contacts'
 give. MuJoCo C steps the same model MJX does (tests/test_physics.py), without a compile.
@@ -50,15 +52,17 @@ def box_model(old: bool) -> mujoco.MjModel:
 
 
 def pushes(m: mujoco.MjModel, z: float) -> np.ndarray:
-    """(6 pushes, 3 times) displacement of the box's centre, m."""
+    """(pushes, 3 times) displacement of the box's centre, m (`pushed`)."""
     r = scene.TIP_RADIUS
     target = lambda gap: np.array([[BOX / 2 + r + gap, 0, z], [-(BOX / 2 + r + gap), 0, z]])  # noqa: E731
     return pushed(m, target(-0.0001), target(-0.002), m.qpos0[8:].copy())[0]
 
 
 def pushed(m: mujoco.MjModel, touch, squeeze, obj0) -> tuple[np.ndarray, np.ndarray]:
-    """(6 pushes, 3 times) displacement of the object's centre, m, and the load cells'
-    force at the end of the squeeze (k,), N: the fingertip centres at `touch` (k, 3),
+    """(`physics.PUSHES`, 3 times) displacement of the object's centre, m — the unpushed
+    release's from where it was held, each push's from the unpushed release at the same
+    step (as `physics.hold` measures) — and the load cells' force at the end of the
+    squeeze (k,), N: the fingertip centres at `touch` (k, 3),
     their setpoints at `squeeze`, the object at `obj0` (7,) held for 60 steps, then let
     go under each push."""
     q_touch = scene.centre_ik(open_pose(), touch)
@@ -78,7 +82,7 @@ def pushed(m: mujoco.MjModel, touch, squeeze, obj0) -> tuple[np.ndarray, np.ndar
     state = np.empty(mujoco.mj_stateSize(m, kind))
     mujoco.mj_getState(m, d, state, kind)
     body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, scene.OBJECT_BODY)
-    out = []
+    paths = []
     for i in range(physics.PUSHES):
         mujoco.mj_setState(m, d, state, kind)
         d.xfrc_applied[:] = 0.0
@@ -86,12 +90,18 @@ def pushed(m: mujoco.MjModel, touch, squeeze, obj0) -> tuple[np.ndarray, np.ndar
         path = []
         for _ in range(physics.HOLD_STEPS):
             mujoco.mj_step(m, d)
-            path.append(np.linalg.norm(d.qpos[8:11] - obj0[:3]))
-        out.append([path[24], path[49], path[-1]])
-    return np.array(out), force
+            path.append(d.qpos[8:11].copy())
+        paths.append(np.array(path)[[24, 49, -1]])
+    paths = np.array(paths)  # (pushes, 3 times, 3)
+    # The unpushed release from where the object was held; each push from that release.
+    reference = np.concatenate(
+        [np.broadcast_to(obj0[:3], paths[:1].shape), np.repeat(paths[:1], len(paths) - 1, 0)]
+    )
+    out = np.linalg.norm(paths - reference, axis=-1)
+    return out, force
 
 
-NAMES = ("+x", "+y", "+z", "-x", "-y", "-z")
+NAMES = ("none", "+x", "+y", "+z", "-x", "-y", "-z")
 
 
 def cells(out: np.ndarray) -> str:
@@ -140,7 +150,7 @@ def run_grasps(run: Path, experiment: str | None, squeezes_mm) -> None:
             inside = x + (r - mm * 1e-3) * n
             out, force = pushed(models[key], x + (r - 0.0001) * n, inside, np.r_[pos, quat])
             out *= 1e3
-            held = bool(np.all(out[:, -1] < physics.HOLD_TOLERANCE * 1e3))
+            held = bool(np.all(out[1:, -1] < physics.HOLD_TOLERANCE * 1e3))
             print(f"  squeeze {mm:g} mm ({'/'.join(f'{f:.2f}' for f in force)} N): "
                   f"{cells(out)}  held {held}")  # fmt: skip
 
@@ -153,15 +163,16 @@ def main() -> int:
     ap.add_argument("--squeeze-mm", type=float, nargs="+", default=[2.0], help="with --run")
     args = ap.parse_args()
     print(f"load: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
-    print(f"displacement (mm) after 25 / 50 / {physics.HOLD_STEPS} steps of each push; "
-          f"held if all < {physics.HOLD_TOLERANCE * 1e3:g} mm")  # fmt: skip
+    print(f"displacement (mm) after 25 / 50 / {physics.HOLD_STEPS} steps of each release "
+          f"(a push's from the unpushed one's); held if every push's < "
+          f"{physics.HOLD_TOLERANCE * 1e3:g} mm")  # fmt: skip
     if args.run is not None:
         run_grasps(args.run, args.experiment, args.squeeze_mm)
         return 0
     for z in args.offsets:
         for label, old in (("condim 3, pyramidal, impratio 1", True), ("scenes.physics", False)):
             out = pushes(box_model(old), z * 1e-3) * 1e3
-            held = bool(np.all(out[:, -1] < physics.HOLD_TOLERANCE * 1e3))
+            held = bool(np.all(out[1:, -1] < physics.HOLD_TOLERANCE * 1e3))
             print(f"offset {z:3.1f} mm  {label:<32} {cells(out)}  held {held}")
     return 0
 

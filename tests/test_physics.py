@@ -295,7 +295,9 @@ def test_a_box_pinched_across_parallel_faces_holds_and_a_slippery_one_does_not()
     along the faces, so the box must slide out (not held); and so at μ = 1 must it when
     the hold test squeezes with 0.05 N (`hold_squeeze`): friction bears 0.1 N. Coulomb's
     bound decides each case by a factor of 3.6 or more, far from the tolerance's
-    compliance."""
+    compliance. Squeezed with 15 N at μ = 1 it must hold too: the fingers' forces differ
+    (14.3 and 12.1 N) and the released box moves 4.7 mm until they balance, unpushed,
+    past the tolerance; the pushes are measured from that rest, not from the pose."""
     rot = Rotation.from_rotvec([0.0, np.radians(4.0), 0.0])
     pose = Pose(rot=jnp.asarray(rot.as_matrix()), pos=jnp.zeros(3), obj=jnp.int32(0))
     first, hold = jax.jit(physics.first_touch), jax.jit(physics.hold)
@@ -308,7 +310,8 @@ def test_a_box_pinched_across_parallel_faces_holds_and_a_slippery_one_does_not()
         held[friction] = bool(hold(model, PARAMS, pose, touch.at))
         if friction == 1.0:
             weak = bool(hold(model, PARAMS.replace(hold_squeeze=0.05), pose, touch.at))
-    assert (held, weak) == ({1.0: True, 0.05: False}, False)
+            strong = bool(hold(model, PARAMS.replace(hold_squeeze=15.0), pose, touch.at))
+    assert (held, weak, strong) == ({1.0: True, 0.05: False}, False, True)
 
 
 # ------------------------------------------------------------------ sensor noise

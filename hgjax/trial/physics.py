@@ -70,7 +70,8 @@ TINY2 = 1e-30
 """Below this (N² m²) a wrench is no wrench."""
 
 HOLD_TOLERANCE = 0.003
-"""m. The grasp holds if the object's centre moves less than this under every push."""
+"""m. The grasp holds if every push moves the object's centre less than this from where
+it comes to rest unpushed (`hold`)."""
 
 
 class Physics(NamedTuple):
@@ -461,13 +462,15 @@ def first_touch(model, params: ControllerParams, pose: Pose, key=None):
     return touch(model, params, pose, at, motion, plan.move, key), open_clear(model, params, pose)
 
 
-PUSHES = 6
-"""The hold test's pushes: +x, +y, +z, −x, −y, −z."""
+PUSHES = 7
+"""The hold test's motions after its squeeze, the object let go in each: first with no
+push (where the released object comes to rest under the squeeze alone, `push(0)`), then
+pushed along +x, +y, +z, −x, −y, −z."""
 
 
 def push(i) -> jnp.ndarray:
-    """The hold test's i-th push on the object (3,), N."""
-    return (jnp.concatenate([jnp.eye(3), -jnp.eye(3)]) * HOLD_FORCE)[i]
+    """The hold test's i-th push on the object (3,), N: none for i = 0 (the baseline)."""
+    return (jnp.concatenate([jnp.zeros((1, 3)), jnp.eye(3), -jnp.eye(3)]) * HOLD_FORCE)[i]
 
 
 def settle_plan(phys: Physics, params: ControllerParams, d: mjx.Data, at: Contact) -> Plan:
@@ -496,19 +499,24 @@ def pushed(phys: Physics, d: mjx.Data, force) -> mjx.Data:
     return d.replace(xfrc_applied=d.xfrc_applied.at[phys.object_body].set(wrench))
 
 
-def moved(phys: Physics, d: mjx.Data, pose: Pose) -> jnp.ndarray:
-    """How far the object's centre is from its pose's, m."""
-    return jnp.linalg.norm(d.xpos[phys.object_body] - pose.pos)
+def centre(phys: Physics, d: mjx.Data) -> jnp.ndarray:
+    """The object's centre in d (3,), m."""
+    return d.xpos[phys.object_body]
 
 
 def hold(model, params: ControllerParams, pose: Pose, at: Contact) -> jnp.ndarray:
     """Whether the grasp at `at` holds the object: () bool.
 
     The fingers press along their sensed normals with `params.hold_squeeze` and settle
-    with the object still held (`settle_plan`); then the object is let go and pushed
-    with `HOLD_FORCE` along ±x, ±y, ±z in turn (each from the settled state) for
-    `HOLD_STEPS`. It holds if the object's centre moved less than `HOLD_TOLERANCE`
-    under every push.
+    with the object still held (`settle_plan`); then the object is let go, from that
+    settled state each time, for `HOLD_STEPS`: once with no push, then pushed with
+    `HOLD_FORCE` along ±x, ±y, ±z in turn (`push`). It holds if under every push the
+    object's centre ends less than `HOLD_TOLERANCE` from where it ends with none.
+
+    The unpushed release is the reference because the servos do not squeeze equally:
+    each finger's setpoint is its own press, so the two forces differ by a few percent
+    and the released object moves until they balance (about 0.1 mm at 1 N, 0.5 mm at
+    5 N, 4.7 mm at 15 N on the box of the tests) — the grasp settling, not slip.
     """
     phys = model.physics
     d0 = rest(phys, pose, at.q)
@@ -517,6 +525,7 @@ def hold(model, params: ControllerParams, pose: Pose, at: Contact) -> jnp.ndarra
     start = released(phys, run(phys, params, d0, plan).d, d0)
 
     def one(i):
-        return moved(phys, run(phys, params, pushed(phys, start, push(i)), push_plan(plan)).d, pose)
+        return centre(phys, run(phys, params, pushed(phys, start, push(i)), push_plan(plan)).d)
 
-    return jnp.all(jax.vmap(one)(jnp.arange(PUSHES)) < HOLD_TOLERANCE)
+    ends = jax.vmap(one)(jnp.arange(PUSHES))
+    return jnp.all(jnp.linalg.norm(ends[1:] - ends[0], axis=-1) < HOLD_TOLERANCE)

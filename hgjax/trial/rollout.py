@@ -368,7 +368,8 @@ def simulate(model: Model, params: ControllerParams, inputs: TrialInputs) -> Res
 
 FIRST, PROBE, SETTLE, PUSH = 0, 1, 2, 3
 """A physics trial's stages (`_turn`): the first touch, a probe, the hold's
-squeeze, then its pushes PUSH … PUSH + physics.PUSHES − 1; END after the last."""
+squeeze, then its releases PUSH … PUSH + physics.PUSHES − 1 (the first unpushed, the
+reference of the pushes that follow: `physics.hold`); END after the last."""
 END = PUSH + physics.PUSHES
 
 
@@ -379,6 +380,7 @@ class _Physics(NamedTuple):
     stage: jnp.ndarray  # () int32 the next motion's stage (FIRST … END)
     squeezed: physics.mjx.Data  # the hold's squeeze, the object let go (after SETTLE)
     held: jnp.ndarray  # () bool no push has moved the object past the tolerance yet
+    rest: jnp.ndarray  # (3,) m where the object came to rest released unpushed (PUSH's)
 
 
 class _Fixed(NamedTuple):
@@ -416,6 +418,7 @@ def _physics_start(model: Model, params: ControllerParams, inputs: TrialInputs):
         stage=jnp.int32(FIRST),
         squeezed=blank,
         held=jnp.asarray(True),
+        rest=jnp.zeros(3, blank.xpos.dtype),
     )
     return fixed, c
 
@@ -461,11 +464,14 @@ def _turn(model: Model, params: ControllerParams, inputs: TrialInputs, fixed: _F
         _advance(params, s, command, touch, touch.at.n),
     )
     s = _pick(first | probing, after, s)
-    held = c.held & ~(pushing & (physics.moved(phys, motion.d, pose) >= physics.HOLD_TOLERANCE))
+    end = physics.centre(phys, motion.d)
+    rest = jnp.where(stage == PUSH, end, c.rest)
+    moved = jnp.linalg.norm(end - rest) >= physics.HOLD_TOLERANCE
+    held = c.held & ~((stage > PUSH) & moved)
     searched = jnp.where(running(s), PROBE, jnp.where(s.outcome == Outcome.DONE, SETTLE, END))
     stage = jnp.select([first | probing, stage == SETTLE, held], [searched, PUSH, stage + 1], END)
     squeezed = _pick(pushing, c.squeezed, physics.released(phys, motion.d, start))
-    return _Physics(s=s, stage=stage.astype(jnp.int32), squeezed=squeezed, held=held)
+    return _Physics(s=s, stage=stage.astype(jnp.int32), squeezed=squeezed, held=held, rest=rest)
 
 
 def _batch_physics(model: Model, params: ControllerParams, inputs: TrialInputs) -> Result:

@@ -314,6 +314,30 @@ def test_a_box_pinched_across_parallel_faces_holds_and_a_slippery_one_does_not()
     assert (held, weak, strong) == ({1.0: True, 0.05: False}, False, True)
 
 
+def test_a_trials_hold_is_measured_from_the_unpushed_release():
+    """The rollout's hold, through its stages (`rollout._batch_physics`, not
+    `physics.hold`): a trial on the box above, tilted 4° about y, is done at its first
+    touch (the parallel faces' normals balance at once), and it holds squeezed with 1 N
+    and with 15 N. At 15 N the fingers' unequal forces move the released box 4.7 mm
+    unpushed (`bench/hold_release.py`); measured from the pose instead of from that
+    release, the trial read "not held"."""
+    model = _box_model(1.0)
+    quat = Rotation.from_rotvec([[0.0, np.radians(4.0), 0.0]]).as_quat()[:, [3, 0, 1, 2]]
+    inputs = rollout.TrialInputs(
+        quat=jnp.asarray(quat),
+        pos=jnp.zeros((1, 3)),
+        step_size=jnp.full(1, 0.002),
+        controller=jnp.zeros(1, jnp.int32),
+        seed=jnp.asarray(seed_words(np.arange(1))),
+        obj=jnp.zeros(1, jnp.int32),
+    )
+    batch = jax.jit(rollout.batch)
+    for squeeze in (1.0, 15.0):
+        res = batch(model, PARAMS.replace(t_max=20.0, hold_squeeze=squeeze), inputs)
+        assert int(res.outcome[0]) == Outcome.DONE and int(res.n_probes[0]) == 0
+        assert bool(res.held[0]), f"squeezed with {squeeze} N: not held"
+
+
 # ------------------------------------------------------------------ sensor noise
 
 

@@ -33,19 +33,9 @@ from hgjax.trial.probe import Pose  # noqa: E402
 
 def releases(model, params, pose, at):
     """(the squeeze's load-cell forces (k, 3), every release's end (PUSHES, 3)) of the
-    hold at `at`, as `physics.hold` runs them."""
-    phys = model.physics
-    d0 = physics.rest(phys, pose, at.q)
-    plan = physics.settle_plan(phys, params, d0, at)
-    d0 = d0.replace(ctrl=plan.hold)
-    settled = physics.run(phys, params, d0, plan).d
-    start = physics.released(phys, settled, d0)
-
-    def one(i):
-        d = physics.pushed(phys, start, physics.push(i))
-        return physics.centre(phys, physics.run(phys, params, d, physics.push_plan(plan)).d)
-
-    return physics._load(phys, settled)[0], jax.vmap(one)(jnp.arange(physics.PUSHES))
+    hold at `at` (`physics.releases`)."""
+    settled, ends = physics.releases(model, params, pose, at)
+    return physics._load(model.physics, settled)[0], ends
 
 
 def main() -> None:

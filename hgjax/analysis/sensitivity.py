@@ -55,11 +55,11 @@ def is_sensitivity_sweep(sweep: Sweep) -> bool:
 
 def _settings(exp: Experiment) -> dict[str, float]:
     """Everything a sensitivity experiment may change, by name."""
-    from hgjax.trial.params import FIELDS  # loaded with the sweep already
+    from hgjax.host.sweep import SENSING_FIELDS  # loaded with the sweep already
+    from hgjax.trial.params import FIELDS
 
     params = exp.params()
-    sensing = ("noise_rad", "force_noise", "torque_noise", "hold_squeeze")
-    out = {f: float(getattr(params, f)) for f in FIELDS if f not in sensing}
+    out = {f: float(getattr(params, f)) for f in FIELDS if f not in SENSING_FIELDS}
     out["noise_deg"] = math.degrees(params.noise_rad)
     out["force_noise_n"] = params.force_noise
     out["torque_noise_nmm"] = params.torque_noise * 1000.0

@@ -115,14 +115,14 @@ _FACTOR_DEFAULTS: dict[str, Any] = {
     "position_sd_mm": 3.0,
 }
 _EXPERIMENT_KEYS = ("id", "objects", "controller", "sensing", *_FACTOR_DEFAULTS)
-_SENSING_FIELDS = {
+SENSING_FIELDS = {
     "noise_rad": "noise_deg",
     "force_noise": "force_noise_n",
     "torque_noise": "torque_noise_nmm",
     "hold_squeeze": "hold_squeeze_n",
 }
 """`ControllerParams` fields set by [sensing], by the key that sets them."""
-_CONTROLLER_KEYS = tuple(f for f in FIELDS if f not in _SENSING_FIELDS)
+_CONTROLLER_KEYS = tuple(f for f in FIELDS if f not in SENSING_FIELDS)
 _MAY_BE_ZERO = ("dwell", "clearance", "link_margin")
 _INTEGERS = {"recovery_attempts": (0, len(RECOVERY_FACTORS))}
 """[controller] keys that take whole numbers, with their (least, most)."""
@@ -521,7 +521,7 @@ def _check_name(value: Any, source: str) -> str:
 def _check_controller(table: dict, where: str) -> dict[str, float]:
     for key, hint in (
         ("step_size", "it is set per trial from step_sizes_mm"),
-        *((f, f"set [sensing] {key} instead") for f, key in _SENSING_FIELDS.items()),
+        *((f, f"set [sensing] {key} instead") for f, key in SENSING_FIELDS.items()),
     ):
         if key in table:
             raise UserError(f"{where}: {key} cannot be set here: {hint}")

@@ -504,6 +504,12 @@ def centre(phys: Physics, d: mjx.Data) -> jnp.ndarray:
     return d.xpos[phys.object_body]
 
 
+def slipped(end: jnp.ndarray, rest: jnp.ndarray) -> jnp.ndarray:
+    """Whether a push that left the object's centre at `end` (..., 3) moved it
+    `HOLD_TOLERANCE` or more from `rest`, where the unpushed release left it (`hold`)."""
+    return jnp.linalg.norm(end - rest, axis=-1) >= HOLD_TOLERANCE
+
+
 def hold(model, params: ControllerParams, pose: Pose, at: Contact) -> jnp.ndarray:
     """Whether the grasp at `at` holds the object: () bool.
 
@@ -518,14 +524,22 @@ def hold(model, params: ControllerParams, pose: Pose, at: Contact) -> jnp.ndarra
     and the released object moves until they balance (about 0.1 mm at 1 N, 0.5 mm at
     5 N, 4.7 mm at 15 N on the box of the tests) — the grasp settling, not slip.
     """
+    _, ends = releases(model, params, pose, at)
+    return ~jnp.any(slipped(ends[1:], ends[0]))
+
+
+def releases(model, params: ControllerParams, pose: Pose, at: Contact):
+    """The motions of `hold` at `at`: the squeeze's last data (the object held there),
+    and where each release (`push(i)`, the first unpushed) leaves the object's centre
+    (PUSHES, 3), m."""
     phys = model.physics
     d0 = rest(phys, pose, at.q)
     plan = settle_plan(phys, params, d0, at)
     d0 = d0.replace(ctrl=plan.hold)
-    start = released(phys, run(phys, params, d0, plan).d, d0)
+    settled = run(phys, params, d0, plan).d
+    start = released(phys, settled, d0)
 
     def one(i):
         return centre(phys, run(phys, params, pushed(phys, start, push(i)), push_plan(plan)).d)
 
-    ends = jax.vmap(one)(jnp.arange(PUSHES))
-    return jnp.all(jnp.linalg.norm(ends[1:] - ends[0], axis=-1) < HOLD_TOLERANCE)
+    return settled, jax.vmap(one)(jnp.arange(PUSHES))

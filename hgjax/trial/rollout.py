@@ -466,8 +466,7 @@ def _turn(model: Model, params: ControllerParams, inputs: TrialInputs, fixed: _F
     s = _pick(first | probing, after, s)
     end = physics.centre(phys, motion.d)
     rest = jnp.where(stage == PUSH, end, c.rest)
-    moved = jnp.linalg.norm(end - rest) >= physics.HOLD_TOLERANCE
-    held = c.held & ~((stage > PUSH) & moved)
+    held = c.held & ~((stage > PUSH) & physics.slipped(end, rest))
     searched = jnp.where(running(s), PROBE, jnp.where(s.outcome == Outcome.DONE, SETTLE, END))
     stage = jnp.select([first | probing, stage == SETTLE, held], [searched, PUSH, stage + 1], END)
     squeezed = _pick(pushing, c.squeezed, physics.released(phys, motion.d, start))

@@ -1,6 +1,7 @@
 """write_report end to end on a synthetic but realistic sweep."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -93,6 +94,39 @@ def test_pngs_are_real(report_dir):
         data = (run / name).read_bytes()
         assert data[:8] == PNG_MAGIC, name
         assert 15_000 < len(data) < 2_000_000, (name, len(data))
+
+
+def test_a_report_drawn_in_workers_is_the_same_files(report_dir, tmp_path):
+    """`hgjax run` draws the figures in its workers, a share each, beside the statistics;
+    every file must be the one `write_report` alone writes, byte for byte."""
+    from hgjax.host.workers import Workers
+
+    run, _ = report_dir
+    other = tmp_path / "run"
+    other.mkdir()
+    for name in ("trials.parquet", "run.json", "sweep.toml"):
+        (other / name).write_bytes((run / name).read_bytes())
+    with Workers(["hgjax.analysis.figures"], 2) as workers:
+        pids = {workers.submit(os.getpid).result() for _ in range(4)}
+        write_report(other, workers)
+    assert os.getpid() not in pids
+    written = sorted(p.name for p in other.iterdir())
+    assert written == sorted(p.name for p in run.iterdir())
+    for name in written:
+        assert (other / name).read_bytes() == (run / name).read_bytes(), name
+
+
+def test_figure_shares_keep_every_job_once_and_each_kind_together():
+    from hgjax.analysis.figures import shares
+
+    jobs = [(kind, i) for i in range(6) for kind in ("success", "success_map", "time")][:16]
+    for n in (1, 2, 3, 5, 40):
+        cut = shares(jobs, n)
+        assert len(cut) == min(n, len(jobs))
+        assert sorted(j for share in cut for j in share) == sorted(jobs)
+        assert max(map(len, cut)) - min(map(len, cut)) <= 1
+        kinds = [job[0] for share in cut for job in share]
+        assert kinds == sorted(kinds)  # each kind a run: few layouts made afresh
 
 
 def test_stats_json_and_summary(report_dir):

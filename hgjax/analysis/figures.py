@@ -72,6 +72,22 @@ def draw(kind: str, g: pd.DataFrame, exp: str, path: Path, kept: dict | None = N
         return save(make[kind](g, exp, kept), path)
 
 
+def draw_all(jobs: list[tuple]) -> list[Path]:
+    """Draw `figure_jobs`' `jobs` in turn, each reusing a figure of its layout drawn
+    before it (`_panels`); their paths, in order. One worker's share of a report."""
+    kept: dict = {}
+    return [draw(*job, kept) for job in jobs]
+
+
+def shares(jobs: list[tuple], n: int) -> list[list[tuple]]:
+    """`jobs` cut into at most `n` shares of nearly equal count, each a run of the jobs
+    sorted by kind (stable), so a share draws few layouts afresh (`_panels`)."""
+    ordered = sorted(jobs, key=lambda job: job[0])
+    n = max(1, min(n, len(ordered)))
+    bounds = [round(i * len(ordered) / n) for i in range(n + 1)]
+    return [ordered[a:b] for a, b in zip(bounds, bounds[1:], strict=False) if b > a]
+
+
 def figure_stem(experiment: str) -> str:
     """Experiment id made safe as a file name."""
     return re.sub(r"[^A-Za-z0-9_.-]", "_", experiment)

@@ -19,7 +19,7 @@ from threadpoolctl import threadpool_limits
 
 from hgjax import profile
 from hgjax.analysis import sensitivity
-from hgjax.analysis.figures import draw, figure_jobs, figure_stem, save
+from hgjax.analysis.figures import draw_all, figure_jobs, figure_stem, save, shares
 from hgjax.analysis.pictures import markdown, typical_pictures
 from hgjax.analysis.stats import (
     ALPHA,
@@ -36,26 +36,29 @@ from hgjax.analysis.stats import (
 from hgjax.analysis.study import STUDY_EFFECTS, study_rows, verdict_counts
 from hgjax.errors import UserError
 from hgjax.files import atomic_write
-from hgjax.host.workers import ONE_THREAD
+from hgjax.host.workers import ONE_THREAD, Workers
 from hgjax.names import CONVEX, SWITCHING, controller_label
 
 NUMERIC_COLUMNS = ("scale", "step_size_mm", "orientation_deg", "time_s", "n_probes")
 
 
-def write_report(run_dir: str | os.PathLike) -> Path:
+def write_report(run_dir: str | os.PathLike, workers: Workers | None = None) -> Path:
     """Write the statistics, figures and markdown report of a run.
 
-    One process, one job after another: on the 2-core CPU the study's report took less
-    time so than in two worker processes, whose start and second set of imports (pandas,
-    statsmodels, matplotlib) cost more than they saved once the figures and the ANOVAs
-    were cut down (PERFORMANCE.md, v9).
+    With `workers` (`hgjax.host.workers.report_workers`, which `hgjax run` starts before
+    its trials, so their imports are paid by now), the figures are drawn in them, a share
+    each (`figures.shares`), while this process computes the statistics; without, one job
+    after another here (`hgjax report`: starting workers and their second set of imports
+    costs more than they would save, PERFORMANCE.md v9). The files are the same, byte for
+    byte, either way.
 
     Args:
         run_dir: a run directory holding `trials.parquet` (and optionally `run.json`
             with keys `wall_s`, `device`).
+        workers: processes to draw the figures in, or None.
 
     Returns:
-        The path of `report.md`.
+        The path of `report.md`, written last, once every file it links is.
 
     Raises:
         UserError: the directory or `trials.parquet` is missing, unreadable, empty, or
@@ -65,15 +68,20 @@ def write_report(run_dir: str | os.PathLike) -> Path:
     with profile.part("report/load"):
         df = load_trials(run)
     experiments = by_experiment(df)
+    jobs = figure_jobs(df, run)
+    drawing = []
+    if workers is not None:
+        with profile.part("report/figures"):
+            drawing = [workers.submit(draw_all, share) for share in shares(jobs, workers.processes)]
     # One BLAS thread: threaded LAPACK changes the ANOVAs' last digits with the number
     # of cores, and one thread gives the same files on every machine.
     with profile.part("report/statistics"), threadpool_limits(ONE_THREAD):
         stats = {e: experiment_stats(g) for e, g in experiments.items()}
         study = study_rows(df)
         summary = summary_table(df)
-    with profile.part("report/figures"):
-        kept = {}  # figures of one layout drawn in turn on one figure (figures._panels)
-        figures = [draw(*job, kept) for job in figure_jobs(df, run)]
+    if workers is None:
+        with profile.part("report/figures"):
+            draw_all(jobs)
     with profile.part("report/markdown"):
         _write_text(run / "summary.csv", summary.to_csv(index=False))
         _write_text(run / "stats.json", json.dumps(stats, indent=2, allow_nan=False) + "\n")
@@ -81,10 +89,14 @@ def write_report(run_dir: str | os.PathLike) -> Path:
             text = json.dumps(study, indent=2, allow_nan=False) + "\n"
             _write_text(run / "study.json", text)
         typical = {e: typical_pictures(run, e) for e in experiments}
-        md = render_report(df, stats, [p.name for p in figures], _run_info(run), study, typical)
+        names = [job[3].name for job in jobs]
+        md = render_report(df, stats, names, _run_info(run), study, typical)
         md += _sensitivity(run, df)
-        path = run / "report.md"
-        _write_text(path, md)
+    with profile.part("report/figures"):  # in the workers: what is left of it
+        for future in drawing:
+            future.result()
+    path = run / "report.md"
+    _write_text(path, md)
     return path
 
 

@@ -1,10 +1,10 @@
 """Worker processes that start fast: forked from a server that imported their modules once.
 
-`picture_workers()` gives the ones `seeing.write_typical` draws the typical trials'
-pictures in, at the end of `hgjax run`. This module imports nothing heavy, so the
-command can start the workers first and let their imports run beside its own start-up,
-compile and trials. (The report itself is written in the command's process: once its
-figures and ANOVAs were cut down, workers cost it more than they saved.)
+`report_workers()` gives the ones the end of `hgjax run` draws in: the report's figures
+(`analysis.report.write_report`) and the typical trials' pictures (`seeing.write_typical`).
+This module imports nothing heavy, so the command can start the workers first and let
+their imports run beside its own start-up, compile and trials; by the report, they cost
+nothing to start.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import threading
 from concurrent.futures import Future, ProcessPoolExecutor
 
 MIN_CORES = 2
-"""`picture_workers` starts worker processes on machines of at least this many cores."""
+"""`report_workers` starts worker processes on machines of at least this many cores."""
 
 
 ONE_THREAD = 1
@@ -70,11 +70,13 @@ class Workers:
         self.close()
 
 
-def picture_workers() -> Workers | None:
-    """`Workers` for `seeing.write_typical`, as many as the cores; None (the pictures are
-    drawn one after another, in the caller) on a machine of fewer than `MIN_CORES`."""
+def report_workers(pictures: bool) -> Workers | None:
+    """`Workers` for the end of `hgjax run`, as many as the cores: the report's figures and,
+    with `pictures`, the typical trials' pictures. None (everything drawn one after another,
+    in the caller) on a machine of fewer than `MIN_CORES`."""
     cores = os.cpu_count() or 1
-    return Workers(["hgjax.seeing"], cores) if cores >= MIN_CORES else None
+    modules = ["hgjax.seeing" if pictures else "hgjax.analysis.figures"]
+    return Workers(modules, cores) if cores >= MIN_CORES else None
 
 
 def one_thread() -> None:

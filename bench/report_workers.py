@@ -1,0 +1,81 @@
+"""The report as `hgjax run` writes it (its figures drawn in the workers the command started
+before its trials) against `write_report` alone in one process, side by side.
+
+In one process that has imported and run JAX first, as `hgjax run` has: workers
+(`report_workers(pictures=False)`, one per core) started and waited for, then, on
+fresh copies of RUN_DIR's inputs (`trials.parquet`, `run.json`, `sweep.toml`),
+`write_report(run)` and `write_report(run, workers)` taking turns, `--repeat` rounds
+after one of each to warm every cache. Prints each variant's median and rounds, the
+ratio of the medians, the load average (1 min) before and after, and whether the two
+wrote the same files, byte for byte.
+
+Usage: python bench/report_workers.py RUN_DIR [--repeat 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+
+from hgjax.analysis.report import write_report
+from hgjax.host.workers import report_workers
+
+INPUTS = ("trials.parquet", "run.json", "sweep.toml")
+
+
+def fresh(src: Path) -> Path:
+    d = Path(tempfile.mkdtemp(prefix="hgjax-report-"))
+    for name in INPUTS:
+        if (src / name).exists():
+            shutil.copy(src / name, d / name)
+    return d
+
+
+def files(run: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(run.iterdir()) if p.is_file()}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("run", type=Path)
+    p.add_argument("--repeat", type=int, default=5)
+    args = p.parse_args()
+    jax.numpy.zeros(3).block_until_ready()
+    load = os.getloadavg()[0]
+    with report_workers(pictures=False) as workers:
+        for _ in range(2 * workers.processes):  # every worker up and its imports done
+            workers.submit(int).result()
+        variants = {
+            "write_report, one process": lambda run: write_report(run),
+            f"figures in {workers.processes} workers": lambda run: write_report(run, workers),
+        }
+        written = {name: files(fn(fresh(args.run)).parent) for name, fn in variants.items()}
+        times = {name: [] for name in variants}
+        for _ in range(args.repeat):
+            for name, fn in variants.items():
+                run = fresh(args.run)
+                t = time.perf_counter()
+                fn(run)
+                times[name].append(time.perf_counter() - t)
+                shutil.rmtree(run)
+    print(f"load average {load:.2f} before, {os.getloadavg()[0]:.2f} after; {os.cpu_count()} cores")
+    medians = {}
+    for name, ts in times.items():
+        medians[name] = statistics.median(ts)
+        each = ", ".join(f"{t:.3f}" for t in ts)
+        print(f"{name:<28} median {medians[name]:.3f} s  ({each})")
+    serial, parallel = medians.values()
+    print(f"ratio (workers / one process): {parallel / serial:.2f}")
+    a, b = written.values()
+    print(f"same files, byte for byte: {a == b} ({len(a)} files)")
+
+
+if __name__ == "__main__":
+    main()

@@ -30,13 +30,14 @@ def cache_dir() -> Path:
 CACHED = {
     "meshes": "mesh-*.npz",
     "programs": "programs/*.jax",
+    "executables": "executables/*.pkl",
     "XLA executables": "xla/*",
     "warm starts": "starts/*.npz",
 }
 """What hgjax keeps under `cache_dir()`, by kind, as glob patterns: built meshes
-(`scenes/objects.py`), traced programs (`hgjax/host/program_cache.py`), JAX's
-compilation cache (`hgjax/host/program.py`) and the first chunks' arguments
-(`hgjax/host/warm.py`). `clear_cache` removes these and nothing
+(`scenes/objects.py`), traced programs and their executables
+(`hgjax/host/program_cache.py`), JAX's compilation cache (`hgjax/host/program.py`) and
+the first chunks' arguments (`hgjax/host/warm.py`). `clear_cache` removes these and nothing
 else, whatever else the folder holds."""
 
 

@@ -66,7 +66,8 @@ def test_a_warm_rerun_starts_from_the_kept_arguments_and_writes_the_same_bytes(c
     parts, stdout = _run(sweep, root / "again", root / "cache")
     assert "mesh build" not in parts and "model" not in parts, parts
     assert parts["sweep"][1] == 0.0  # expanded after the first chunk's dispatch
-    assert parts["trace"][1] == parts["trace"][0]  # the program found before it
+    assert "trace" not in parts and "lower" not in parts, parts  # the executable kept
+    assert parts["compile"][1] == parts["compile"][0]  # loaded before the first trial
     assert "first trial at" not in stdout and "wrote" in stdout  # the profile is on stderr
     info = json.loads((root / "again/run.json").read_text())
     assert info["program_cached"] is True and info["trials"] == 4

@@ -208,6 +208,42 @@ def test_a_file_that_does_not_read_is_a_miss(tmp_path, monkeypatch):
     assert program_cache.load("absent") is None
 
 
+def test_an_executable_that_does_not_load_is_a_miss_and_goes(tmp_path, monkeypatch):
+    monkeypatch.setenv("HGJAX_CACHE", str(tmp_path))
+    path = program_cache.executable_path("k")
+    path.parent.mkdir(parents=True)
+    path.write_bytes(b"not an executable")
+    assert program_cache.load_executable("k") is None
+    assert not path.exists()
+    assert program_cache.load_executable("absent") is None
+
+
+def test_a_kept_executable_loads_in_another_process_and_computes_the_same(tmp_path):
+    """`compile` keeps what XLA compiled; another process loads it and runs it, with no
+    trace, lowering or compile, to the same bits."""
+    script = """
+import sys, jax, jax.numpy as jnp, numpy as np
+from hgjax.host import program_cache
+x = jnp.linspace(0.0, 1.0, 7, dtype=jnp.float32)
+f = jax.jit(lambda x: jnp.sin(x) * jnp.cumsum(x) + 1.0)
+if sys.argv[1] == "keep":
+    exported = jax.export.export(f)(x)
+    compiled = program_cache.compile(exported, [x], "k")
+else:
+    compiled = program_cache.load_executable("k")
+print(np.asarray(compiled(x)).tobytes().hex())
+"""
+    env = {**os.environ, "HGJAX_CACHE": str(tmp_path)}
+    runs = [
+        subprocess.run([sys.executable, "-c", script, m], capture_output=True, text=True, env=env)
+        for m in ("keep", "load")
+    ]
+    for r in runs:
+        assert r.returncode == 0, r.stderr
+    assert program_cache.executable_path("k").name in os.listdir(tmp_path / "executables")
+    assert runs[0].stdout == runs[1].stdout
+
+
 def test_the_key_parts_are_plain_data(base):
     devices, model, _ = base
     with jax.enable_x64(False):
@@ -228,18 +264,19 @@ def test_hgjax_cache_says_where_and_clears_only_its_own(tmp_path, monkeypatch, c
     from hgjax.cli import main
 
     monkeypatch.setenv("HGJAX_CACHE", str(tmp_path))
-    for folder in ("programs", "xla", "starts"):
+    for folder in ("programs", "executables", "xla", "starts"):
         (tmp_path / folder).mkdir()
-    kept = [("mesh-a.npz", 10), ("programs/p.jax", 20), ("xla/x-cache", 30), ("starts/s.npz", 5)]
+    kept = [("mesh-a.npz", 10), ("programs/p.jax", 20), ("executables/p.pkl", 40)]
+    kept += [("xla/x-cache", 30), ("starts/s.npz", 5)]
     for name, size in kept:
         (tmp_path / name).write_bytes(b"0" * size)
     (tmp_path / "notes.txt").write_text("the user's own")
     assert main(["cache"]) == 0
     said = capsys.readouterr().out
     assert str(tmp_path) in said
-    assert [line.split()[-4] for line in said.splitlines()[1:]] == ["1", "1", "1", "1"]
+    assert [line.split()[-4] for line in said.splitlines()[1:]] == ["1"] * 5
     assert main(["cache", "clear"]) == 0
-    assert "removed 4 files" in capsys.readouterr().out
+    assert "removed 5 files" in capsys.readouterr().out
     assert sorted(p.name for p in tmp_path.rglob("*") if p.is_file()) == ["notes.txt"]
 
 

@@ -9,12 +9,15 @@ import sys
 import time
 from pathlib import Path
 
+import jax
 import pandas as pd
 import pytest
 
 from hgjax.analysis import stats
 from hgjax.analysis.report import write_report
 from hgjax.errors import UserError
+from hgjax.files import cache_dir
+from hgjax.host import program_cache
 from hgjax.host.program import default_lanes
 from hgjax.host.runner import run_sweep
 from hgjax.host.sweep import parse_sweep
@@ -111,6 +114,28 @@ def test_a_rerun_loads_its_program_and_gives_the_same_bytes(runs, tmp_path):
     again = run_sweep(sweep, tmp_path / "again", chunk_size=3, progress=False, report=False)
     assert json.loads((again / "run.json").read_text())["program_cached"] is True
     assert (again / "trials.parquet").read_bytes() == (a / "trials.parquet").read_bytes()
+
+
+def test_a_rerun_without_its_executable_compiles_the_kept_program(runs, tmp_path):
+    """The first run also kept its executable, which XLA compiled there; without it, a
+    rerun lowers the kept program and compiles it, and keeps the executable again only
+    where XLA compiled it (one the compilation cache served does not load again)."""
+    sweep, a, _ = runs
+    kept = sorted((cache_dir() / program_cache.EXECUTABLES).glob("*.pkl"))
+    assert kept, "the first runs kept no executable"
+    for path in kept:
+        path.unlink()
+    hits = []
+    listener = lambda event, **_: hits.append(event)  # noqa: E731
+    jax.monitoring.register_event_listener(listener)
+    try:
+        again = run_sweep(sweep, tmp_path / "again", chunk_size=3, progress=False, report=False)
+    finally:
+        jax.monitoring.unregister_event_listener(listener)
+    assert json.loads((again / "run.json").read_text())["program_cached"] is True
+    assert (again / "trials.parquet").read_bytes() == (a / "trials.parquet").read_bytes()
+    served = program_cache.CACHE_HITS in hits
+    assert bool(list((cache_dir() / program_cache.EXECUTABLES).glob("*.pkl"))) is not served
 
 
 def test_rerun_of_a_finished_run_changes_nothing(runs):

@@ -170,11 +170,12 @@ class Program:
     """One compiled batched trial for a model and a batch size (compile timed apart).
 
     lanes: as in `batch_function`; a pool at least as wide as the chunk is one batch.
-    disk: keep the program on disk (`program_cache`), where a later process with the
-      same key loads it untraced (`cached`: this one did), and XLA's compile of it is
-      served by the compilation cache (`enable_compilation_cache`). A program the cache
-      cannot key (a user's controller) is traced, lowered and compiled every time, as
-      every program is without `disk` (`hgjax bench`, which measures the compile).
+    disk: keep the program and its executable on disk (`program_cache`), where a later
+      process with the same key loads the executable (or, failing that, the program
+      untraced, whose compile the compilation cache serves; `cached`: this one did). A
+      program the cache cannot key (a user's controller) is traced, lowered and compiled
+      every time, as every program is without `disk` (`hgjax bench`, which measures the
+      compile).
     `key` is its key in the cache (None: not kept). The executable runs over the flat
     leaves of (model, params, inputs, count) and returns the `rollout.Result`'s fields
     as a dict, which needs no serialisation of hgjax's types (`warm.start` loads it
@@ -194,19 +195,26 @@ class Program:
         flat = jax.jit(lambda *leaves: fn(*tree.unflatten(leaves))._asdict())
         with profile.part("trace"):  # or find the kept program
             self.key = program_cache.key(devices, lanes, args) if disk else None
-            exported = None if self.key is None else program_cache.load(self.key)
-            self.cached = exported is not None
-            traced = None if self.cached else flat.trace(*leaves)
-        if self.key is None:
+        kept = None if self.key is None else program_cache.load_executable(self.key)
+        self.cached = kept is not None
+        if kept is not None:
+            self.compiled = kept
+        elif self.key is None:
+            with profile.part("trace"):
+                traced = flat.trace(*leaves)
             with profile.part("lower"):
                 lowered = traced.lower()
             with profile.part("compile"):
                 self.compiled = lowered.compile()
         else:
+            with profile.part("trace"):
+                exported = program_cache.load(self.key)
+                self.cached = exported is not None
+                traced = None if self.cached else flat.trace(*leaves)
             if exported is None:
                 with profile.part("lower"):  # export reuses the trace above
                     exported = program_cache.save(self.key, jax.export.export(flat)(*leaves))
-            self.compiled = program_cache.compile(exported, leaves)
+            self.compiled = program_cache.compile(exported, leaves, self.key)
         self.compile_s = time.perf_counter() - t0
 
     @classmethod

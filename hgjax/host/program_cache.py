@@ -1,11 +1,17 @@
-"""Compiled programs kept on disk, so that a rerun starts its trials without tracing.
+"""Compiled programs kept on disk, so that a rerun starts its trials without tracing,
+lowering or compiling.
 
 JAX's persistent compilation cache (`cache_dir()/xla`) skips XLA's compile of a program
 it has seen, but a process still traces and lowers the program before it can look it up
-(on the 2-core CPU about 3 s of the study's program). This cache keeps the lowered
-program itself (`jax.export`, serialised) under `cache_dir()/programs`, one file per
-`key`; a process that finds its key loads the program instead and lowers only the small
-call around it, which the compilation cache then serves.
+(on the 2-core CPU about 3 s of the study's program). This cache keeps, one file each
+per `key`, the lowered program itself (`jax.export`, serialised, under
+`cache_dir()/programs`) and its executable (`jax.experimental.serialize_executable`,
+under `cache_dir()/executables`). A process that finds the executable loads it and
+runs; one that finds only the program (its executable was never kept, or does not
+load) lowers the small call around it and compiles that, which the compilation cache
+may serve. An executable is kept only when XLA compiled it in this process: one the
+compilation cache served cannot be serialised again in a form that loads ("Function
+... not found"), so `compile` keeps none then.
 
 A wrong hit would run another program on the same arguments and give silently wrong
 results, so the key holds everything that changes the program (`key_parts`), and a
@@ -21,6 +27,7 @@ import functools
 import hashlib
 import importlib.metadata
 import json
+import pickle
 import sys
 import types
 import warnings
@@ -28,12 +35,17 @@ from pathlib import Path
 
 import jax
 import numpy as np
+from jax.experimental import serialize_executable
 
 from hgjax import profile
 from hgjax.files import atomic_write, cache_dir
 
 PROGRAMS = "programs"
-"""The cache's folder under `cache_dir()`."""
+"""The kept programs' folder under `cache_dir()`."""
+EXECUTABLES = "executables"
+"""The kept executables' folder under `cache_dir()`."""
+CACHE_HITS = "/jax/compilation_cache/cache_hits"
+"""The event JAX records when its compilation cache serves a compile."""
 PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy")
 """The installed packages whose versions are part of the key: they trace and lower the
 program (numpy computes constants the trace folds in)."""
@@ -233,11 +245,60 @@ def enable_compilation_cache() -> None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
-def compile(exported: jax.export.Exported, leaves) -> jax.stages.Compiled:
+def compile(exported: jax.export.Exported, leaves, key: str | None = None) -> jax.stages.Compiled:
     """The executable of `exported` for flat arguments like `leaves`: the call around it
     lowered ("lower"), then XLA's compile ("compile"), which the compilation cache
-    serves when it holds that program (`enable_compilation_cache`)."""
+    serves when it holds that program (`enable_compilation_cache`). With `key`, an
+    executable XLA compiled here (not one the cache served) is kept under it for
+    `load_executable`."""
     with profile.part("lower"):
         lowered = jax.jit(exported.call).trace(*leaves).lower()
+    hits = []
+
+    def heard(event: str, **kwargs) -> None:
+        if event == CACHE_HITS:
+            hits.append(event)
+
+    jax.monitoring.register_event_listener(heard)
+    try:
+        with profile.part("compile"):
+            compiled = lowered.compile()
+    finally:
+        jax.monitoring.unregister_event_listener(heard)
+    if key is not None and not hits:
+        save_executable(key, compiled)
+    return compiled
+
+
+def executable_path(key: str) -> Path:
+    return cache_dir() / EXECUTABLES / f"{key}.pkl"
+
+
+def save_executable(key: str, compiled: jax.stages.Compiled) -> None:
+    """Keep `compiled` (which XLA compiled in this process) under `key`; a cache that
+    cannot be written, or an executable that cannot be serialised, only costs time."""
+    try:
+        blob = pickle.dumps(serialize_executable.serialize(compiled))
+    except Exception as exc:  # a backend without serialisation, say
+        warnings.warn(f"hgjax: cannot keep the executable: {exc}", stacklevel=2)
+        return
+    try:
+        executable_path(key).parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(executable_path(key), lambda tmp: tmp.write_bytes(blob))
+    except OSError as exc:
+        warnings.warn(f"hgjax: cannot write {executable_path(key)}: {exc}", stacklevel=2)
+
+
+def load_executable(key: str) -> jax.stages.Compiled | None:
+    """The executable kept under `key` ("compile": its load), or None when there is none
+    or it does not load (then the program is compiled again and its executable kept)."""
+    try:
+        blob = executable_path(key).read_bytes()
+    except OSError:
+        return None
     with profile.part("compile"):
-        return lowered.compile()
+        try:
+            return serialize_executable.deserialize_and_load(*pickle.loads(blob))
+        except Exception:  # truncated, foreign, or of a runtime that does not load it
+            executable_path(key).unlink(missing_ok=True)
+            return None

@@ -266,7 +266,8 @@ def compile(exported: jax.export.Exported, leaves, key: str | None = None) -> ja
     finally:
         jax.monitoring.unregister_event_listener(heard)
     if key is not None and not hits:
-        save_executable(key, compiled)
+        with profile.part("compile"):
+            save_executable(key, compiled)
     return compiled
 
 

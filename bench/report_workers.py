@@ -1,8 +1,8 @@
-"""The report as `hgjax run` writes it (its figures drawn in the workers the command started
-before its trials) against `write_report` alone in one process, side by side.
+"""The report as `hgjax run` writes it (its figures drawn in the picture workers the command
+started before its trials) against `write_report` alone in one process, side by side.
 
-In one process that has imported and run JAX first, as `hgjax run` has: workers
-(`report_workers(pictures=False)`, one per core) started and waited for, then, on
+In one process that has imported and run JAX first, as `hgjax run` has: the workers
+(`picture_workers()`, one per core) started and waited for, then, on
 fresh copies of RUN_DIR's inputs (`trials.parquet`, `run.json`, `sweep.toml`),
 `write_report(run)` and `write_report(run, workers)` taking turns, `--repeat` rounds
 after one of each to warm every cache. Prints each variant's median and rounds, the
@@ -25,7 +25,7 @@ from pathlib import Path
 import jax
 
 from hgjax.analysis.report import write_report
-from hgjax.host.workers import report_workers
+from hgjax.host.workers import picture_workers
 
 INPUTS = ("trials.parquet", "run.json", "sweep.toml")
 
@@ -49,7 +49,10 @@ def main() -> None:
     args = p.parse_args()
     jax.numpy.zeros(3).block_until_ready()
     load = os.getloadavg()[0]
-    with report_workers(pictures=False) as workers:
+    workers = picture_workers()
+    if workers is None:
+        raise SystemExit("bench/report_workers.py: one core, so hgjax run starts no workers")
+    with workers:
         for _ in range(2 * workers.processes):  # every worker up and its imports done
             workers.submit(int).result()
         variants = {

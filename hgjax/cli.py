@@ -125,11 +125,11 @@ def cmd_run(args) -> int:
         from hgjax.render import choose_gl
 
         choose_gl()
-    from hgjax.host.workers import report_workers
+    from hgjax.host.workers import picture_workers
 
     t_start = time.perf_counter()
     # First: the workers' imports run beside ours, the compile and the trials.
-    with (report_workers(pictures) if reports else None) or contextlib.nullcontext() as workers:
+    with (picture_workers() if pictures else None) or contextlib.nullcontext() as workers:
         with profile.part("import"):
             from hgjax.host.runner import run_sweep
 
@@ -140,11 +140,11 @@ def cmd_run(args) -> int:
             lanes=args.lanes,
             progress=not args.no_progress,
             process=process,
-            report=reports and not pictures and workers is None,
+            report=reports and not pictures,
             started=started,
         )
-        if pictures or workers is not None:
-            _pictures_and_report(out, sweep, workers, t_start, pictures)
+        if pictures:  # the typical trials' pictures first: the report links them
+            _pictures_and_report(out, sweep, workers, t_start)
     if process[0] == 0:
         report = "" if args.no_report else f" and {out / 'report.md'}"
         print(f"wrote {out / 'trials.parquet'}{report}")
@@ -153,34 +153,29 @@ def cmd_run(args) -> int:
     return 0
 
 
-def _pictures_and_report(out: Path, sweep, workers, t_start: float, pictures: bool) -> None:
-    """With `pictures`, the typical trials' pictures (`seeing.write_typical`) first, since
-    the report links them; then the report, its figures drawn in `workers` where given
-    (else here); timed.
-    Pictures that cannot be drawn (one line says why) leave the report without them."""
+def _pictures_and_report(out: Path, sweep, workers, t_start: float) -> None:
+    """The typical trials' pictures (`seeing.write_typical`), then the report, its
+    figures drawn in `workers` too where given; timed. Pictures that cannot be drawn
+    (one line says why) leave the report without them."""
     from hgjax.analysis.report import write_report
+    from hgjax.seeing import write_typical
 
     t_pictures = time.perf_counter()
-    drawn = None
-    if pictures:
-        from hgjax.seeing import write_typical
-
-        try:
-            with profile.part("pictures"):
-                drawn = write_typical(out, workers, sweep)
-        except UserError as err:
-            print(f"pictures: none drawn ({err})", file=sys.stderr)
-            drawn = []
+    try:
+        with profile.part("pictures"):
+            drawn = write_typical(out, workers, sweep)
+    except UserError as err:
+        print(f"pictures: none drawn ({err})", file=sys.stderr)
+        drawn = []
     t_report = time.perf_counter()
     with profile.part("report"):
         write_report(out, workers)
     t_end = time.perf_counter()
     info = json.loads((out / "run.json").read_text())
     compiled = "" if info.get("compile_s") is None else f"compile {info['compile_s']:.1f} s, "
-    drew = "" if drawn is None else f"{len(drawn)} pictures {t_report - t_pictures:.1f} s, "
     print(
         f"{info['trials']} trials in {t_end - t_start:.1f} s ({compiled}"
-        f"{drew}report {t_end - t_report:.1f} s)",
+        f"{len(drawn)} pictures {t_report - t_pictures:.1f} s, report {t_end - t_report:.1f} s)",
         flush=True,
     )
 

@@ -45,11 +45,12 @@ NUMERIC_COLUMNS = ("scale", "step_size_mm", "orientation_deg", "time_s", "n_prob
 def write_report(run_dir: str | os.PathLike, workers: Workers | None = None) -> Path:
     """Write the statistics, figures and markdown report of a run.
 
-    With `workers` (`hgjax.host.workers.report_workers`, which `hgjax run` starts before
-    its trials, so their imports are paid by now), the figures are drawn in them, a share
-    each (`figures.shares`), while this process computes the statistics; without, one job
-    after another here (`hgjax report`: starting workers and their second set of imports
-    costs more than they would save, PERFORMANCE.md v9). The files are the same, byte for
+    With `workers` (`hgjax.host.workers.picture_workers`, which `hgjax run` starts before
+    its trials for the typical trials' pictures, so they are up and warm by now), the
+    figures are drawn in them, a share each (`figures.shares`), while this process
+    computes the statistics; without, one job after another here (`hgjax report`, and
+    `hgjax run --no-pictures`: workers started for the report alone cost more than they
+    save on a small machine, PERFORMANCE.md v9 and v19). The files are the same, byte for
     byte, either way.
 
     Args:

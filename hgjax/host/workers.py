@@ -1,10 +1,10 @@
 """Worker processes that start fast: forked from a server that imported their modules once.
 
-`report_workers()` gives the ones the end of `hgjax run` draws in: the report's figures
-(`analysis.report.write_report`) and the typical trials' pictures (`seeing.write_typical`).
-This module imports nothing heavy, so the command can start the workers first and let
-their imports run beside its own start-up, compile and trials; by the report, they cost
-nothing to start.
+`picture_workers()` gives the ones the end of `hgjax run` draws in: the typical trials'
+pictures (`seeing.write_typical`), then the report's figures
+(`analysis.report.write_report`). This module imports nothing heavy, so the command can
+start the workers first and let their imports run beside its own start-up, compile and
+trials; by the pictures, they cost nothing to start.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import threading
 from concurrent.futures import Future, ProcessPoolExecutor
 
 MIN_CORES = 2
-"""`report_workers` starts worker processes on machines of at least this many cores."""
+"""`picture_workers` starts worker processes on machines of at least this many cores."""
 
 
 ONE_THREAD = 1
@@ -70,13 +70,15 @@ class Workers:
         self.close()
 
 
-def report_workers(pictures: bool) -> Workers | None:
-    """`Workers` for the end of `hgjax run`, as many as the cores: the report's figures and,
-    with `pictures`, the typical trials' pictures. None (everything drawn one after another,
-    in the caller) on a machine of fewer than `MIN_CORES`."""
+def picture_workers() -> Workers | None:
+    """`Workers` for the end of `hgjax run`: the typical trials' pictures
+    (`seeing.write_typical`), then the report's figures (`write_report`), as many as the
+    cores; None (both drawn one after another, in the caller) on a machine of fewer than
+    `MIN_CORES`. Not started for the report alone: on the 2-core CPU their imports, beside
+    the compile, cost the study's cold start more than they saved its report
+    (PERFORMANCE.md, v19)."""
     cores = os.cpu_count() or 1
-    modules = ["hgjax.seeing" if pictures else "hgjax.analysis.figures"]
-    return Workers(modules, cores) if cores >= MIN_CORES else None
+    return Workers(["hgjax.seeing"], cores) if cores >= MIN_CORES else None
 
 
 def one_thread() -> None:

@@ -14,8 +14,12 @@ trials.parquet, byte for byte (and, with --against, that both revisions did).
 
 A revision before the profile went to stderr printed it on stdout: both are read.
 
-Usage: python bench/startup.py SWEEP [--against REV] [hgjax run flags, e.g. --no-report]
-(sweeps/quick.toml for a quick check, sweeps/paper.toml --no-pictures for the headline).
+With `--repeat N`, each side's warm run is made N times (the sides taking turns, into
+fresh run directories) and the medians shown, with every warm run's first trial.
+
+Usage: python bench/startup.py SWEEP [--against REV] [--repeat N] [hgjax run flags]
+(e.g. sweeps/quick.toml --no-report for a quick check, sweeps/paper.toml --no-pictures
+for the headline).
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -73,6 +78,9 @@ def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("sweep")
     p.add_argument("--against", metavar="REV", help="also cold and warm runs of this revision")
+    p.add_argument(
+        "--repeat", type=int, default=1, help="warm runs per side, taking turns (medians shown)"
+    )
     args, flags = p.parse_known_args(argv)
     sweep = str(Path(args.sweep).resolve())
     runs = {}
@@ -81,11 +89,17 @@ def main(argv: list[str]) -> int:
         sides = [("", export("HEAD", root / "head"))]  # committed code, not the work tree's
         if args.against:
             sides.insert(0, (f"{args.against} ", export(args.against, root / "rev")))
+        caches = {label: root / f"cache-{i}" for i, (label, _) in enumerate(sides)}
         for label, tree in sides:
-            cache = root / f"cache-{len(runs)}"
-            for kind in ("cold", "warm"):
-                name = f"{label}{kind}"
-                runs[name] = run(tree, sweep, root / name.replace(" ", "-"), cache, flags)
+            name = f"{label}cold"
+            runs[name] = run(tree, sweep, root / name.replace(" ", "-"), caches[label], flags)
+        warm = {label: [] for label, _ in sides}
+        for i in range(args.repeat):  # the sides taking turns
+            for label, tree in sides:
+                out = root / f"{label}warm-{i}".replace(" ", "-")
+                warm[label].append(run(tree, sweep, out, caches[label], flags))
+        for label, _ in sides:
+            runs[f"{label}warm"] = _median(warm[label])
         same = {
             name: (runs[name]["out"] / "trials.parquet").read_bytes()
             == (runs["cold"]["out"] / "trials.parquet").read_bytes()
@@ -93,6 +107,8 @@ def main(argv: list[str]) -> int:
             if name != "cold"
         }
     print(f"{args.sweep} {' '.join(flags)}: cold (empty cache) and warm (filled), fresh processes")
+    if args.repeat > 1:
+        print(f"warm: the median of {args.repeat} runs a side, the sides taking turns")
     names = list(runs)
     head = "".join(f"{n:>14}" for n in names)
     print(f"{'part':<22}{head}{'warm, before':>14}{'warm/cold':>10}", end="")
@@ -122,9 +138,30 @@ def main(argv: list[str]) -> int:
                 f"{name}: first trial {first:.3f} s after hgjax's import, "
                 f"{first - before:.3f} s after the imports before it"
             )
+    for name, r in runs.items():
+        if len(r.get("firsts", [])) > 1:
+            print(f"{name}: first trials at " + ", ".join(f"{x:.3f}" for x in r["firsts"]) + " s")
     for name, ok in same.items():
         print(f"trials.parquet of {name} byte-identical to cold's: {ok}")
     return 0 if all(same.values()) else 1
+
+
+def _median(runs: list[dict]) -> dict:
+    """One run's dict of several: each part's, the wall's and the load's median, the
+    first run's table to compare, and every run's first trial (`firsts`)."""
+
+    def med(field: str) -> dict:
+        names = dict.fromkeys(k for r in runs for k in r[field])
+        return {k: statistics.median(r[field][k] for r in runs if k in r[field]) for k in names}
+
+    return {
+        "parts": med("parts"),
+        "before": med("before"),
+        "wall": statistics.median(r["wall"] for r in runs),
+        "load": statistics.median(r["load"] for r in runs),
+        "out": runs[0]["out"],
+        "firsts": [r["parts"].get("first trial at") for r in runs],
+    }
 
 
 def _s(x: float | None) -> str:

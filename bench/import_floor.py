@@ -6,7 +6,11 @@ turns; printed: the median wall (spawn to exit, from outside) and CPU time (user
 system), and the load average (1 min) before and after. `import jax` brings NumPy and
 ml_dtypes; `hgjax.host.warm` is all a warm start imports before it dispatches.
 
-Usage: python bench/import_floor.py [--repeats N]
+With `--beside DIR`, every statement also runs with DIR before the project on the path
+(say `pip install --no-deps --target DIR ml_dtypes==0.7.0`, the version hgjax's
+dependencies now exclude), the two taking turns, side by side with the ratio.
+
+Usage: python bench/import_floor.py [--repeats N] [--beside DIR]
 """
 
 from __future__ import annotations
@@ -31,13 +35,13 @@ STATEMENTS = {
 }
 
 
-def once(statement: str) -> tuple[float, float]:
+def once(statement: str, path: str) -> tuple[float, float]:
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     subprocess.run(
         [sys.executable, "-c", statement],
         check=True,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        env={**os.environ, "PYTHONPATH": path},
         cwd=ROOT,
     )
     wall = time.perf_counter() - t
@@ -48,19 +52,33 @@ def once(statement: str) -> tuple[float, float]:
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--beside", metavar="DIR", help="also with DIR first on the path")
     args = p.parse_args(argv)
+    paths = {"": str(ROOT)}
+    if args.beside:
+        beside = Path(args.beside).resolve()
+        paths[f"with {args.beside}"] = os.pathsep.join([str(beside), str(ROOT)])
     load = os.getloadavg()[0]
-    times = {name: [] for name in STATEMENTS}
+    times = {(name, side): [] for name in STATEMENTS for side in paths}
     for _ in range(args.repeats):
         for name, statement in STATEMENTS.items():
-            times[name].append(once(statement))
+            for side, path in paths.items():
+                times[name, side].append(once(statement, path))
     print(f"fresh processes, median of {args.repeats}; load average {load:.2f} before, ", end="")
     print(f"{os.getloadavg()[0]:.2f} after")
-    print(f"{'':<18}{'wall s':>9}{'cpu s':>9}")
-    for name, runs in times.items():
-        wall = statistics.median(w for w, _ in runs)
-        cpu = statistics.median(c for _, c in runs)
-        print(f"{name:<18}{wall:9.3f}{cpu:9.3f}")
+    head = "".join(f"{'wall s':>9}{'cpu s':>9}" for _ in paths)
+    sides = "".join(f" {side or 'as installed':>17}" for side in paths)
+    print(f"{'':<18}{sides}" + (f"{'wall ratio':>12}" if args.beside else ""))
+    print(f"{'':<18}{head}")
+    for name in STATEMENTS:
+        line, walls = f"{name:<18}", []
+        for side in paths:
+            runs = times[name, side]
+            walls.append(statistics.median(w for w, _ in runs))
+            line += f"{walls[-1]:9.3f}{statistics.median(c for _, c in runs):9.3f}"
+        if args.beside:
+            line += f"{walls[1] / walls[0]:12.2f}"
+        print(line)
     return 0
 
 

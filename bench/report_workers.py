@@ -18,24 +18,14 @@ import argparse
 import os
 import shutil
 import statistics
-import tempfile
 import time
 from pathlib import Path
 
 import jax
+from report_parallel import fresh  # bench/: fresh copies of a run's inputs
 
 from hgjax.analysis.report import write_report
 from hgjax.host.workers import picture_workers
-
-INPUTS = ("trials.parquet", "run.json", "sweep.toml")
-
-
-def fresh(src: Path) -> Path:
-    d = Path(tempfile.mkdtemp(prefix="hgjax-report-"))
-    for name in INPUTS:
-        if (src / name).exists():
-            shutil.copy(src / name, d / name)
-    return d
 
 
 def files(run: Path) -> dict[str, bytes]:

@@ -41,6 +41,29 @@ def fresh(src: Path) -> Path:
     return d
 
 
+def rounds(variants: dict, src: Path, repeat: int) -> dict[str, list[float]]:
+    """Each variant (a function of a run directory) timed on fresh copies of `src`'s
+    inputs, `repeat` rounds, the variants taking turns: the seconds of each."""
+    times = {name: [] for name in variants}
+    for _ in range(repeat):
+        for name, fn in variants.items():
+            run = fresh(src)
+            t = time.perf_counter()
+            fn(run)
+            times[name].append(time.perf_counter() - t)
+            shutil.rmtree(run, ignore_errors=True)
+    return times
+
+
+def medians(times: dict[str, list[float]]) -> dict[str, float]:
+    """Print each variant's median and rounds; returns the medians."""
+    out = {}
+    for name, ts in times.items():
+        out[name] = statistics.median(ts)
+        print(f"{name:<28} median {out[name]:.3f} s  ({', '.join(f'{t:.3f}' for t in ts)})")
+    return out
+
+
 def _statistics(df) -> None:
     with report.threadpool_limits(report.ONE_THREAD):
         {e: report.experiment_stats(g) for e, g in report.by_experiment(df).items()}
@@ -94,17 +117,9 @@ def main() -> None:
     variants = {"write_report": report.write_report, "figures in a thread": threaded}
     for n in args.split:
         variants[f"first {n} figures forked"] = lambda run, n=n: forked(run, n)
-    times = {name: [] for name in variants}
-    for _ in range(args.repeat):
-        for name, fn in variants.items():
-            run = fresh(args.run)
-            t = time.perf_counter()
-            fn(run)
-            times[name].append(time.perf_counter() - t)
+    times = rounds(variants, args.run, args.repeat)
     print(f"load {os.getloadavg()}")
-    for name, ts in times.items():
-        each = ", ".join(f"{t:.3f}" for t in ts)
-        print(f"{name:<28} median {statistics.median(ts):.3f} s  ({each})")
+    medians(times)
     run = fresh(args.run)
     jobs = figure_jobs(report.load_trials(run), run)
     t = time.perf_counter()

@@ -16,13 +16,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
-import statistics
-import time
 from pathlib import Path
 
 import jax
-from report_parallel import fresh  # bench/: fresh copies of a run's inputs
+from report_parallel import fresh, medians, rounds  # bench/: v18's rounds, the same way
 
 from hgjax.analysis.report import write_report
 from hgjax.host.workers import picture_workers
@@ -50,21 +47,9 @@ def main() -> None:
             f"figures in {workers.processes} workers": lambda run: write_report(run, workers),
         }
         written = {name: files(fn(fresh(args.run)).parent) for name, fn in variants.items()}
-        times = {name: [] for name in variants}
-        for _ in range(args.repeat):
-            for name, fn in variants.items():
-                run = fresh(args.run)
-                t = time.perf_counter()
-                fn(run)
-                times[name].append(time.perf_counter() - t)
-                shutil.rmtree(run)
+        times = rounds(variants, args.run, args.repeat)
     print(f"load average {load:.2f} before, {os.getloadavg()[0]:.2f} after; {os.cpu_count()} cores")
-    medians = {}
-    for name, ts in times.items():
-        medians[name] = statistics.median(ts)
-        each = ", ".join(f"{t:.3f}" for t in ts)
-        print(f"{name:<28} median {medians[name]:.3f} s  ({each})")
-    serial, parallel = medians.values()
+    serial, parallel = medians(times).values()
     print(f"ratio (workers / one process): {parallel / serial:.2f}")
     a, b = written.values()
     print(f"same files, byte for byte: {a == b} ({len(a)} files)")

@@ -127,6 +127,7 @@ def _user_update(sensed, state, params):
         "config",
         "device kind",
         "device count",
+        "host cpu",
     ],
 )
 def test_each_part_of_the_key_misses(base, change, monkeypatch):
@@ -154,6 +155,8 @@ def test_each_part_of_the_key_misses(base, change, monkeypatch):
             with jax.default_matmul_precision("highest"):
                 assert program_cache.key(devices, None, args) != key
             return
+        elif change == "host cpu":  # an executable for its instruction set, not another's
+            monkeypatch.setattr(program_cache, "host_cpu", lambda: "another cpu")
         elif change == "device kind":
             client = types.SimpleNamespace(platform_version=devices[0].client.platform_version)
             devices = [types.SimpleNamespace(platform="cpu", device_kind="other", client=client)]

@@ -28,6 +28,7 @@ import hashlib
 import importlib.metadata
 import json
 import pickle
+import platform
 import sys
 import types
 import warnings
@@ -182,13 +183,33 @@ def config() -> dict[str, str]:
 
 
 def backend(devices) -> dict:
-    """What of `devices` (and of the processes beside this one) a program is made for."""
-    return {
+    """What of `devices` (and of the processes beside this one) a program is made for;
+    on the CPU also the host's instruction set (`host_cpu`): XLA:CPU compiles for the
+    features of the CPU it runs on, and a kept executable must not be loaded on another
+    (a cache folder shared by machines of different CPUs)."""
+    parts = {
         "platform": devices[0].platform,
         "platform_version": devices[0].client.platform_version,
         "devices": [d.device_kind for d in devices],
         "processes": jax.process_count(),
     }
+    if devices[0].platform == "cpu":
+        parts["host_cpu"] = host_cpu()
+    return parts
+
+
+@functools.cache
+def host_cpu() -> str:
+    """The host CPU's model and feature flags (Linux's /proc/cpuinfo), else its machine
+    and processor as Python sees them."""
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return f"{platform.machine()} {platform.processor()}"
+    first = info.split("\n\n")[0].splitlines()
+    keep = ("vendor_id", "model name", "flags", "Features", "CPU implementer", "CPU part")
+    lines = [line for line in first if line.split(":")[0].strip() in keep]
+    return hashlib.sha256("\n".join(lines).encode()).hexdigest()[:16]
 
 
 def hashed(parts: dict) -> str:

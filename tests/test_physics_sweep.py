@@ -133,11 +133,21 @@ def test_a_tiny_physics_sweep_runs_end_to_end(tmp_path):
     assert table.loc[~physics, "held"].isna().all()
     assert not table.loc[physics & ~table["success"], "held"].astype(bool).any()
     assert "### Held" in (tmp_path / "tiny-physics" / "report.md").read_text()
-    columns = [f"normal_{finger}_{axis}" for finger in "rl" for axis in "xyz"]
-    normals = [
-        t.loc[t["experiment"] == "cube_physics", columns].to_numpy().reshape(-1, 2, 3)
-        for t in (table, tables["quiet-physics"])
-    ]
+
+    def finals(kind: str):
+        columns = [f"{kind}_{finger}_{axis}" for finger in "rl" for axis in "xyz"]
+        return [
+            t.loc[t["experiment"] == "cube_physics", columns].to_numpy().reshape(-1, 2, 3)
+            for t in (table, tables["quiet-physics"])
+        ]
+
+    normals, contacts = finals("normal"), finals("contact")
     tilt = np.degrees(np.arccos(np.clip(np.sum(normals[0] * normals[1], axis=-1), -1, 1)))
-    assert 0.05 < tilt.max() < 10, tilt  # σ 0.01 N on a ~1 N press: about half a degree
+    # Where a search ends at the same contacts with and without the noise, the noise only
+    # tilts the sensed normals (σ 0.01 N on a ~1 N press: about half a degree); elsewhere
+    # it sent the search another way (on this machine the 45° trial: done at another
+    # contact with it, timed out without), and the normals belong to other faces.
+    same = np.all(np.linalg.norm(contacts[0] - contacts[1], axis=-1) < 1e-3, axis=1)
+    assert same.any(), contacts
+    assert 0.05 < tilt[same].max() < 10, tilt
     pd.testing.assert_frame_equal(table[~physics], tables["quiet-physics"][~physics])

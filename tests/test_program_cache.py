@@ -223,12 +223,15 @@ def test_an_executable_that_does_not_load_is_a_miss_and_goes(tmp_path, monkeypat
 
 def test_a_kept_executable_loads_in_another_process_and_computes_the_same(tmp_path):
     """`compile` keeps what XLA compiled; another process loads it and runs it, with no
-    trace, lowering or compile, to the same bits."""
+    trace, lowering or compile, to the same bits. The program calls a LAPACK kernel (a
+    Cholesky, as MJX's solver does on the CPU), whose pointers jaxlib sets only when a
+    program using it is lowered: loaded without that, it crashed the process."""
     script = """
 import sys, jax, jax.numpy as jnp, numpy as np
 from hgjax.host import program_cache
 x = jnp.linspace(0.0, 1.0, 7, dtype=jnp.float32)
-f = jax.jit(lambda x: jnp.sin(x) * jnp.cumsum(x) + 1.0)
+spd = lambda x: jnp.outer(x, x) + jnp.eye(x.shape[0])
+f = jax.jit(lambda x: jnp.sin(x) * jnp.cumsum(x) + jnp.linalg.cholesky(spd(x)).sum(0))
 if sys.argv[1] == "keep":
     exported = jax.export.export(f)(x)
     compiled = program_cache.compile(exported, [x], "k")

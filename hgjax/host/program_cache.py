@@ -35,6 +35,7 @@ import warnings
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from jax.experimental import serialize_executable
 
@@ -47,6 +48,9 @@ EXECUTABLES = "executables"
 """The kept executables' folder under `cache_dir()`."""
 CACHE_HITS = "/jax/compilation_cache/cache_hits"
 """The event JAX records when its compilation cache serves a compile."""
+LAPACK = b"lapack_"
+"""What the name of every custom call to jaxlib's LAPACK kernels begins with, as it
+stands in a serialised program (`jax.export`'s StableHLO bytecode)."""
 PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy")
 """The installed packages whose versions are part of the key: they trace and lower the
 program (numpy computes constants the trace folds in)."""
@@ -288,7 +292,7 @@ def compile(exported: jax.export.Exported, leaves, key: str | None = None) -> ja
         jax.monitoring.unregister_event_listener(heard)
     if key is not None and not hits:
         with profile.part("compile"):
-            save_executable(key, compiled)
+            save_executable(key, compiled, LAPACK in exported.mlir_module_serialized)
     return compiled
 
 
@@ -296,11 +300,13 @@ def executable_path(key: str) -> Path:
     return cache_dir() / EXECUTABLES / f"{key}.pkl"
 
 
-def save_executable(key: str, compiled: jax.stages.Compiled) -> None:
-    """Keep `compiled` (which XLA compiled in this process) under `key`; a cache that
-    cannot be written, or an executable that cannot be serialised, only costs time."""
+def save_executable(key: str, compiled: jax.stages.Compiled, lapack: bool = True) -> None:
+    """Keep `compiled` (which XLA compiled in this process) under `key`, and whether it
+    calls jaxlib's LAPACK kernels (`lapack`: `load_executable` readies them first); a
+    cache that cannot be written, or an executable that cannot be serialised, only
+    costs time."""
     try:
-        blob = pickle.dumps(serialize_executable.serialize(compiled))
+        blob = pickle.dumps((*serialize_executable.serialize(compiled), lapack))
     except Exception as exc:  # a backend without serialisation, say
         warnings.warn(f"hgjax: cannot keep the executable: {exc}", stacklevel=2)
         return
@@ -320,7 +326,21 @@ def load_executable(key: str) -> jax.stages.Compiled | None:
         return None
     with profile.part("compile"):
         try:
-            return serialize_executable.deserialize_and_load(*pickle.loads(blob))
+            serialized, in_tree, out_tree, lapack = pickle.loads(blob)
+            if lapack:
+                lapack_ready()
+            return serialize_executable.deserialize_and_load(serialized, in_tree, out_tree)
         except Exception:  # truncated, foreign, or of a runtime that does not load it
             executable_path(key).unlink(missing_ok=True)
             return None
+
+
+@functools.cache
+def lapack_ready() -> None:
+    """Set jaxlib's LAPACK kernels up on the CPU, as lowering a program that calls one
+    does (and `jax.export` does for every call on the CPU): an executable loaded without
+    a lowering would call them through null pointers and crash the process (MJX's
+    solver is a Cholesky). Lowers a 2×2 Cholesky for the CPU, which sets them up (about
+    0.2 s: SciPy's BLAS and LAPACK, where jaxlib takes their pointers from)."""
+    eye = np.eye(2, dtype=np.float32)
+    jax.jit(jnp.linalg.cholesky).trace(eye).lower(lowering_platforms=("cpu",))

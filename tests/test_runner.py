@@ -283,22 +283,13 @@ def test_sharding_over_devices_changes_no_trial(runs, tmp_path, devices, chunk):
     (tmp_path / "tiny.toml").write_text(TINY)
     out = tmp_path / "run"
     flags = f"--xla_force_host_platform_device_count={devices}"
-    r = _run_cli(
-        [
-            "run",
-            str(tmp_path / "tiny.toml"),
-            "--out",
-            str(out),
-            "--chunk-size",
-            str(chunk),
-            "--lanes",
-            str(devices),
-            "--no-progress",
-            "--no-report",
-            "--profile",
-        ],
-        env={"XLA_FLAGS": flags},
-    )
+
+    def run_into(d):
+        args = ["run", str(tmp_path / "tiny.toml"), "--out", str(d), "--chunk-size", str(chunk)]
+        args += ["--lanes", str(devices), "--no-progress", "--no-report", "--profile"]
+        return _run_cli(args, env={"XLA_FLAGS": flags})
+
+    r = run_into(out)
     assert r.returncode == 0, r.stderr
     assert f"devices: {devices}" in r.stdout
     split = [line.split()[0] for line in r.stderr.splitlines() if line.strip()]  # --profile's
@@ -310,6 +301,14 @@ def test_sharding_over_devices_changes_no_trial(runs, tmp_path, devices, chunk):
     exact = ta.select_dtypes(exclude="float").columns
     pd.testing.assert_frame_equal(tp[exact], ta[exact])
     pd.testing.assert_frame_equal(tp, ta, check_exact=False, rtol=1e-5, atol=1e-7)
+    if devices == 2:  # again: the sharded program's kept executable, loaded, the same bytes
+        again = run_into(tmp_path / "again")
+        assert again.returncode == 0, again.stderr
+        split = [line.split()[0] for line in again.stderr.splitlines() if line.strip()]
+        assert "compile" in split and "lower" not in split, again.stderr
+        assert (tmp_path / "again/trials.parquet").read_bytes() == (
+            out / "trials.parquet"
+        ).read_bytes()
 
 
 STUDY = """

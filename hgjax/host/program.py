@@ -195,26 +195,22 @@ class Program:
         flat = jax.jit(lambda *leaves: fn(*tree.unflatten(leaves))._asdict())
         with profile.part("trace"):  # or find the kept program
             self.key = program_cache.key(devices, lanes, args) if disk else None
-        kept = None if self.key is None else program_cache.load_executable(self.key)
+        kept = None if self.key is None else program_cache.load_compiled(self.key, leaves)
         self.cached = kept is not None
         if kept is not None:
             self.compiled = kept
-        elif self.key is None:
-            with profile.part("trace"):
-                traced = flat.trace(*leaves)
-            with profile.part("lower"):
-                lowered = traced.lower()
-            with profile.part("compile"):
-                self.compiled = lowered.compile()
         else:
             with profile.part("trace"):
-                exported = program_cache.load(self.key)
-                self.cached = exported is not None
-                traced = None if self.cached else flat.trace(*leaves)
-            if exported is None:
+                traced = flat.trace(*leaves)
+            if self.key is None:
+                with profile.part("lower"):
+                    lowered = traced.lower()
+                with profile.part("compile"):
+                    self.compiled = lowered.compile()
+            else:
                 with profile.part("lower"):  # export reuses the trace above
                     exported = program_cache.save(self.key, jax.export.export(flat)(*leaves))
-            self.compiled = program_cache.compile(exported, leaves, self.key)
+                self.compiled = program_cache.compile(exported, leaves, self.key)
         self.compile_s = time.perf_counter() - t0
 
     @classmethod

@@ -296,6 +296,19 @@ def compile(exported: jax.export.Exported, leaves, key: str | None = None) -> ja
     return compiled
 
 
+def load_compiled(key: str, leaves) -> jax.stages.Compiled | None:
+    """The executable of what is kept under `key`, for flat arguments like `leaves`: the
+    kept executable where it loads, else the kept program ("trace": its load) compiled
+    here (`compile`, which keeps its executable where XLA compiled it); None when
+    neither is kept."""
+    compiled = load_executable(key)
+    if compiled is not None:
+        return compiled
+    with profile.part("trace"):
+        exported = load(key)
+    return None if exported is None else compile(exported, leaves, key)
+
+
 def executable_path(key: str) -> Path:
     return cache_dir() / EXECUTABLES / f"{key}.pkl"
 

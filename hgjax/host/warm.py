@@ -181,13 +181,9 @@ def start(sweep_file: Path, chunk_size: int | None, lanes: int | None, out: Path
     meta, leaves = kept
     args = [leaf if type(leaf) in SCALARS.values() else jax.device_put(leaf) for leaf in leaves]
     program_cache.enable_compilation_cache()
-    compiled = program_cache.load_executable(meta["program"])
-    if compiled is None:  # the program, lowered here, its compile maybe from XLA's cache
-        with profile.part("trace"):
-            exported = program_cache.load(meta["program"])
-        if exported is None:
-            return None
-        compiled = program_cache.compile(exported, args, meta["program"])
+    compiled = program_cache.load_compiled(meta["program"], args)
+    if compiled is None:
+        return None
     compile_s = time.perf_counter() - t0
     profile.mark("first trial")
     outputs = compiled(*args)  # dispatched: the host goes on while it runs

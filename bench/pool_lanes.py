@@ -30,7 +30,7 @@ def main() -> None:
     print(f"{'lanes':>6} {'trials/s':>9} {'compile s':>9}  outcomes as the first width")
     first = None
     for lanes in args.lanes:
-        table, wall, compile_s, _ = run_hgjax(rows, cpu, lanes=lanes)
+        table, wall, compile_s, _ = run_hgjax(rows, [cpu], lanes=lanes)
         first = table if first is None else first
         same = bool((table["outcome"] == first["outcome"]).all())
         print(f"{lanes:>6} {len(rows) / wall:>9.1f} {compile_s:>9.1f}  {same}", flush=True)

@@ -122,25 +122,30 @@ def run_serial(rows: pd.DataFrame, workers: int):
     return table, wall, rss
 
 
-def run_hgjax(rows, device, batch: int | None = None, lanes=None, mesh=None, clusters=None):
-    """Outcomes, wall time after compile, compile time and peak device memory (MiB).
+def run_hgjax(rows, devices, batch: int | None = None, lanes=None, mesh=None, clusters=None):
+    """Outcomes, wall time after compile, compile time and peak device memory (MiB) of
+    the trials `rows` on `devices` (a list: one device, or several sharing each batch as
+    the runner's program does).
 
-    lanes: the lane pool's width (`program.Program`); None steps each batch whole.
+    batch: trials per call (default all of `rows`), rounded up to a multiple of the devices.
+    lanes: the lane pool's width in all (`program.Program`); None steps each batch whole.
     mesh: (vertices, faces) in place of the concave cube's own.
-    clusters: True or False casts through the clusters or by brute force on `device`;
-      None, the device's default (`program.clustered`).
+    clusters: True or False casts through the clusters or by brute force on the
+      devices; None, their default (`program.clustered`).
     """
     params = experiment().params()
     scene = build_scene(EXPERIMENT)
     vertices, faces = mesh or (scene.mesh.vertices, scene.mesh.faces)
+    device = devices[0]
     cast = program.clustered(device.platform) if clusters is None else clusters
     with jax.default_device(device):
         objects = stack([triangles_from_mesh(vertices, faces, padded(len(faces)))])
         model = Model(hand=make_hand(), objects=objects, clustered=cast)
         size = batch or len(rows)
         chunks = [rows.iloc[i : i + size] for i in range(0, len(rows), size)]
+        size = -(-size // len(devices)) * len(devices)
         inputs = [trial_inputs(c, size) for c in chunks]
-        compiled = program.Program([device], model, params, inputs[0], lanes, disk=False)
+        compiled = program.Program(devices, model, params, inputs[0], lanes, disk=False)
         compiled(model, params, inputs[0])  # warm: the first call moves the constants
         t0 = time.perf_counter()
         cols = [
@@ -158,11 +163,11 @@ def run_hgjax(rows, device, batch: int | None = None, lanes=None, mesh=None, clu
     return table, wall, compiled.compile_s, peak
 
 
-def pool_lanes(device, n: int) -> int:
-    """The pool width the runner's policy gives `n` trials on `device`
-    (`program.pool_width`), also where the runner would step so few as one batch: the
-    bench shows the pool anyway."""
-    return max(1, program.pool_width(device.platform, n))
+def pool_lanes(devices, n: int) -> int:
+    """The pool width in all that the runner's policy gives `n` trials on `devices`
+    (`program.pool_width`, for each device), also where the runner would step so few
+    as one batch: the bench shows the pool anyway."""
+    return max(1, program.pool_width(devices[0].platform, n, len(devices))) * len(devices)
 
 
 @dataclasses.dataclass
@@ -209,15 +214,17 @@ def reference_rows(rows: pd.DataFrame, cores: int) -> list[Row]:
 
 
 def cpu_rows(rows: pd.DataFrame) -> list[Row]:
-    """hgjax on the CPU, as one batch and on a lane pool, with the CPU's cast."""
-    cpu = jax.devices("cpu")[0]
-    cast = CAST_NAMES[program.clustered(cpu.platform)]
-    lanes = pool_lanes(cpu, len(rows))
+    """hgjax on the CPU's devices (one per core in `hgjax bench`, `cores.every_core`),
+    as one batch and on a lane pool, with the CPU's cast."""
+    cpus = jax.devices("cpu")
+    cast = CAST_NAMES[program.clustered("cpu")]
+    lanes = pool_lanes(cpus, len(rows))
+    on = f"{len(cpus)} devices" if len(cpus) > 1 else "1 device"
     return [
-        Row(name, cpu.platform, *run_hgjax(rows, cpu, lanes=width), cast=cast)
+        Row(name, "cpu", *run_hgjax(rows, cpus, lanes=width), cast=cast)
         for name, width in (
-            ("hgjax, CPU, one batch", None),
-            (f"hgjax, CPU, {lanes}-lane pool", lanes),
+            (f"hgjax, CPU ({on}), one batch", None),
+            (f"hgjax, CPU ({on}), {lanes}-lane pool", lanes),
         )
     ]
 
@@ -225,13 +232,13 @@ def cpu_rows(rows: pd.DataFrame) -> list[Row]:
 def gpu_rows(rows: pd.DataFrame, gpu) -> list[Row]:
     """hgjax on a GPU: the lane pool with each cast side by side, the default first, then
     one batch with the default."""
-    lanes, default = pool_lanes(gpu, len(rows)), program.clustered(gpu.platform)
+    lanes, default = pool_lanes([gpu], len(rows)), program.clustered(gpu.platform)
     out = []
     for clusters in (default, not default):
         name = f"hgjax, GPU, {lanes}-lane pool, {CAST_NAMES[clusters]}"
-        run = run_hgjax(rows, gpu, lanes=lanes, clusters=clusters)
+        run = run_hgjax(rows, [gpu], lanes=lanes, clusters=clusters)
         out.append(Row(name, gpu.platform, *run, cast=CAST_NAMES[clusters]))
-    run = run_hgjax(rows, gpu)
+    run = run_hgjax(rows, [gpu])
     out.append(Row(f"hgjax, GPU ({gpu.device_kind})", gpu.platform, *run, cast=CAST_NAMES[default]))
     return out
 
@@ -337,7 +344,7 @@ def scaling(
     for b in batches:
         reps = rows.iloc[np.arange(b) % len(rows)]
         lanes = program.default_lanes([device], b)
-        t, w, c, m = run_hgjax(reps, device, batch=b, lanes=lanes)
+        t, w, c, m = run_hgjax(reps, [device], batch=b, lanes=lanes)
         print(f"{b:>7} {lanes or '-':>6} {b / w:>10.0f} {m:>9.0f} {c:>9.1f}")
         out.append({"batch": b, "lanes": lanes, "trials_per_s": b / w, "peak_mib": m})
     mesh = build_scene(EXPERIMENT).mesh
@@ -347,7 +354,7 @@ def scaling(
     for k in subdivisions:
         if k:
             vertices, faces = trimesh.remesh.subdivide(vertices, faces)
-        t, w, c, m = run_hgjax(rows, device, lanes=lanes, mesh=(vertices, faces))
+        t, w, c, m = run_hgjax(rows, [device], lanes=lanes, mesh=(vertices, faces))
         base = t if base is None else base
         agree = float(np.mean(base["outcome"].to_numpy() == t["outcome"].to_numpy()))
         print(f"{len(faces):>9} {w / len(rows) * 1e6:>9.1f} {m:>9.0f} {agree:>7.1%}")

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from hgjax import profile  # first: its clock starts at import, about the process's start
 from hgjax.errors import UserError
+from hgjax.host import cores
 
 
 def _quiet_imports() -> None:
@@ -331,6 +332,7 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     _quiet_imports()
+    cores.every_core()  # before anything starts JAX's backend
     try:
         args = parser().parse_args(argv)
         return args.func(args)

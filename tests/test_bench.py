@@ -24,7 +24,7 @@ def test_the_bench_runs_every_cpu_path_on_the_same_trials(tmp_path, capsys):
     names = [p["path"] for p in paths]
     assert names[0] == "serial NumPy + MuJoCo C (1 core)"
     assert names[1].startswith("same, multiprocessing")
-    assert names[2:4] == ["hgjax, CPU, one batch", "hgjax, CPU, 1-lane pool"]
+    assert names[2:4] == ["hgjax, CPU (1 device), one batch", "hgjax, CPU (1 device), 1-lane pool"]
     for p in paths:
         assert p["trials"] == 2 and p["trials_per_s"] > 0 and p["probes_per_s"] > 0
         assert (p["compile_s"] is None) == (p["platform"] is None)
@@ -63,7 +63,7 @@ def test_scaling_runs_each_batch_as_the_runner_would_and_finer_meshes(monkeypatc
     calls = []
     own = len(bench.build_scene("concave_cube").mesh.faces)
 
-    def fake_run(rows, device, batch=None, lanes=None, mesh=None):
+    def fake_run(rows, devices, batch=None, lanes=None, mesh=None):
         faces = None if mesh is None else len(mesh[1])
         calls.append((len(rows), batch, lanes, faces))
         outcome = np.zeros(len(rows), int)
@@ -99,7 +99,8 @@ def test_the_gpu_rows_run_the_pool_with_each_cast_side_by_side(monkeypatch, caps
     gpu, cpu = _FakeGPU(), jax.devices("cpu")[0]
     default = program.clustered(gpu.platform)
 
-    def fake_run(rows, device, batch=None, lanes=None, mesh=None, clusters=None):
+    def fake_run(rows, devices, batch=None, lanes=None, mesh=None, clusters=None):
+        (device,) = devices
         calls.append((device.platform, lanes, clusters))
         table = pd.DataFrame({"outcome": "done", "n_probes": 10}, index=rows["trial_id"])
         fast = device.platform == "gpu" and clusters is (not default)
@@ -110,7 +111,7 @@ def test_the_gpu_rows_run_the_pool_with_each_cast_side_by_side(monkeypatch, caps
     monkeypatch.setattr(bench.jax, "devices", lambda kind=None: listed[kind])
     args = argparse.Namespace(quick=False, trials=4, scaling=False, json=None, physics=False)
     assert bench.main(args) == 0
-    lanes = bench.pool_lanes(gpu, 4)
+    lanes = bench.pool_lanes([gpu], 4)
     assert lanes == 1  # 4 trials: the pool's width, where the runner would step one batch
     assert calls[2:] == [("gpu", lanes, default), ("gpu", lanes, not default), ("gpu", None, None)]
     out = capsys.readouterr().out

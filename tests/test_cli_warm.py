@@ -14,7 +14,7 @@ import jax
 import pandas as pd
 import pytest
 
-from hgjax.host import program_cache, warm
+from hgjax.host import cores, program_cache, warm
 from hgjax.host.runner import run_sweep
 from hgjax.host.sweep import parse_sweep
 
@@ -33,12 +33,14 @@ orientations_deg = []
 ROW = re.compile(r"^\s*(?P<name>\S.*?)\s+(?P<all>[\d.]+) s(?:\s+(?P<before>[\d.]+) s)?$")
 
 
-def _run(sweep: Path, out: Path, cache: Path) -> tuple[dict, str]:
-    """`hgjax run --profile` in a fresh process, chunks of 2 (two chunks): its parts
-    (name -> (all, before the first trial)) from stderr, and its stdout."""
+def _run(sweep: Path, out: Path, cache: Path, devices: int = 1) -> tuple[dict, str]:
+    """`hgjax run --profile` in a fresh process on `devices` CPU devices (default one,
+    as this process has), chunks of 2 (two chunks): its parts (name -> (all, before the
+    first trial)) from stderr, and its stdout."""
     cmd = [sys.executable, "-m", "hgjax.cli", "run", str(sweep), "--out", str(out)]
     flags = ["--chunk-size", "2", "--no-report", "--no-progress", "--profile"]
     env = {**os.environ, "HGJAX_CACHE": str(cache), "PYTHONPATH": str(program_cache.ROOT)}
+    env[cores.VARIABLE] = str(devices)
     done = subprocess.run(
         [*cmd, *flags], capture_output=True, text=True, env=env, cwd=program_cache.ROOT, timeout=900
     )
@@ -78,6 +80,21 @@ def test_a_warm_rerun_starts_from_the_kept_arguments_and_writes_the_same_bytes(c
     cold_table = (root / "cold/trials.parquet").read_bytes()
     assert (root / "again/trials.parquet").read_bytes() == cold_table
     assert len(list((root / "again/chunks").glob("*.parquet"))) == 2
+
+
+def test_on_two_devices_a_warm_rerun_writes_the_bytes_of_one(cold):
+    """A run sharded over two CPU devices (one per core, `hgjax run`'s default on this
+    machine) keeps its start too; its warm rerun places the kept arguments as the
+    program reads them (replicated, or split over the trials) and writes the same bytes
+    as one device's run."""
+    root, sweep, _ = cold
+    _run(sweep, root / "two", root / "cache-two", devices=2)
+    parts, _ = _run(sweep, root / "two-again", root / "cache-two", devices=2)
+    assert "mesh build" not in parts and "trace" not in parts, parts  # the warm start
+    assert json.loads((root / "two-again/run.json").read_text())["devices"] == 2
+    one = (root / "cold/trials.parquet").read_bytes()
+    assert (root / "two/trials.parquet").read_bytes() == one
+    assert (root / "two-again/trials.parquet").read_bytes() == one
 
 
 def test_another_sweep_text_starts_the_long_way(cold):

@@ -337,13 +337,13 @@ def test_the_warm_sources_are_every_file_of_hgjax_and_scenes(tmp_path, monkeypat
     assert digest() == first
 
 
-def test_only_built_in_objects_and_controllers_on_one_device_are_kept():
+def test_only_built_in_objects_and_controllers_in_one_process_are_kept():
     one, builtin = jax.local_devices()[:1], ["convex", "switching"]
     assert warm.keepable(["sphere", "concave_cube(rim_mm=25)"], builtin, builtin, one, (0, 1))
     assert not warm.keepable(["sphere", "meshes/part.stl"], builtin, builtin, one, (0, 1))
     mine = [*builtin, "mylab.laws:hysteresis"]
     assert not warm.keepable(["sphere"], mine, builtin, one, (0, 1))
-    assert not warm.keepable(["sphere"], builtin, builtin, one * 2, (0, 1))
+    assert warm.keepable(["sphere"], builtin, builtin, one * 2, (0, 1))  # several devices
     assert not warm.keepable(["sphere"], builtin, builtin, one, (0, 2))
 
 

@@ -155,15 +155,17 @@ def batch_function(devices: list, lanes: int | None = None):
     )
     rep, split = NamedSharding(mesh, whole), NamedSharding(mesh, trials)
 
+    def put(tree, sharding):  # Python's scalars stay scalars, as on one device
+        return jax.tree.map(lambda x: x if _scalar(x) else jax.device_put(x, sharding), tree)
+
     def place(model, params, inputs, count):
-        return (
-            jax.device_put(model, rep),
-            jax.device_put(params, rep),
-            jax.device_put(inputs, split),
-            jax.device_put(count, rep),
-        )
+        return put(model, rep), put(params, rep), put(inputs, split), put(count, rep)
 
     return jax.jit(sharded), place
+
+
+def _scalar(x) -> bool:
+    return isinstance(x, int | float | bool)
 
 
 class Program:
@@ -215,11 +217,12 @@ class Program:
 
     @classmethod
     def started(cls, started) -> Program:
-        """The program a warm start loaded and compiled (`warm.Started`), on one device."""
+        """The program a warm start loaded and compiled (`warm.Started`)."""
         self = cls.__new__(cls)
         self.size = int(started.meta["batch"])
         self.lanes = started.meta["lanes"]
-        self.place = lambda *args: args
+        compiled = started.compiled
+        self.place = lambda *args: program_cache.placed(compiled, jax.tree.leaves(args))
         self.key, self.cached = started.program_key, True
         self.compiled, self.compile_s = started.compiled, started.compile_s
         return self

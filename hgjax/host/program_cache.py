@@ -309,6 +309,17 @@ def load_compiled(key: str, leaves) -> jax.stages.Compiled | None:
     return None if exported is None else compile(exported, leaves, key)
 
 
+def placed(compiled: jax.stages.Compiled, leaves) -> list:
+    """The flat arguments `leaves` on the devices where `compiled` reads them (each array
+    as its input sharding says: replicated, or split over the trials); Python scalars
+    stay as they are, weakly typed as the program was traced with them."""
+    shardings = compiled.input_shardings[0]
+    return [
+        leaf if isinstance(leaf, int | float | bool) else jax.device_put(leaf, sharding)
+        for leaf, sharding in zip(leaves, shardings, strict=True)
+    ]
+
+
 def executable_path(key: str) -> Path:
     return cache_dir() / EXECUTABLES / f"{key}.pkl"
 

@@ -77,12 +77,12 @@ def key(text: str, chunk_size: int | None, lanes: int | None, devices) -> str:
 
 def keepable(specs, controllers, builtins, devices, process: tuple[int, int]) -> bool:
     """Whether a run's start can be kept: its objects (`specs`) and `controllers` are all
-    built in (`builtins`: the built-in controllers' names), one process on one device."""
+    built in (`builtins`: the built-in controllers' names), and one process runs them
+    (on one device or several)."""
     from scenes.objects import parse_builtin
 
     return (
         process == (0, 1)
-        and len(devices) == 1
         and list(controllers) == list(builtins)
         and all(parse_builtin(spec) is not None for spec in specs)
     )
@@ -171,7 +171,7 @@ def start(sweep_file: Path, chunk_size: int | None, lanes: int | None, out: Path
     t0 = time.perf_counter()
     with profile.part("backend"):
         devices = jax.local_devices()
-    if len(devices) != 1 or jax.process_count() != 1:
+    if jax.process_count() != 1:
         return None
     with profile.part("arguments"):
         k = key(text, chunk_size, lanes, devices)
@@ -179,11 +179,11 @@ def start(sweep_file: Path, chunk_size: int | None, lanes: int | None, out: Path
     if kept is None:
         return None
     meta, leaves = kept
-    args = [leaf if type(leaf) in SCALARS.values() else jax.device_put(leaf) for leaf in leaves]
     program_cache.enable_compilation_cache()
-    compiled = program_cache.load_compiled(meta["program"], args)
+    compiled = program_cache.load_compiled(meta["program"], leaves)
     if compiled is None:
         return None
+    args = program_cache.placed(compiled, leaves)
     compile_s = time.perf_counter() - t0
     profile.mark("first trial")
     outputs = compiled(*args)  # dispatched: the host goes on while it runs

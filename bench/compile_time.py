@@ -36,6 +36,12 @@ PARTS = ("trace_s", "lower_s", "compile_s")
 def measure(sweep_path: str) -> dict:
     """Trace, lower and compile the sweep's program in this process (the runner's steps)."""
     t_import = time.perf_counter()
+    try:  # the CPU devices the command would have (a revision before v20 had one)
+        from hgjax.host import cores
+
+        cores.every_core()
+    except ImportError:
+        pass
     import jax
     import jax.numpy as jnp
 

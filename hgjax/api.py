@@ -36,7 +36,10 @@ def run_sweep(
 ) -> pd.DataFrame:
     """Run every trial of a sweep and return the trials, one row per trial.
 
-    The same run as `hgjax run SWEEP --out OUT`: the same table, trial for trial.
+    The same run as `hgjax run SWEEP --out OUT`: the same table, trial for trial. It runs
+    on JAX's devices as this process has them: on a CPU, one device unless
+    `JAX_NUM_CPU_DEVICES` was set before JAX was imported (the command sets one per core,
+    `hgjax.host.cores`), which only changes the speed.
 
     Args:
       sweep: a sweep file's path, or a `Sweep` (`hgjax.load_sweep`, `hgjax.parse_sweep`

@@ -5,5 +5,6 @@ refuses what cannot run before anything is written; `program` picks the devices,
 batch and the cast and compiles the batched trial of `hgjax.trial` once; `columns` turns
 table rows into the trial's inputs and its results into columns; `rundir` keeps the run
 directory and what each chunk finished; `runner` tells the story of a run with them;
-`workers` holds the processes `hgjax run` draws its pictures in.
+`workers` holds the processes `hgjax run` draws its pictures in; `cores` gives the
+commands one JAX CPU device per core.
 """

@@ -74,27 +74,30 @@ def test_a_lane_pool_changes_no_outcome(runs, tmp_path):
 
 
 @pytest.mark.parametrize(
-    "platform, devices, cores, chunk, lanes",
+    "platform, devices, chunk, lanes",
     [
-        ("cpu", 1, 2, 100, None),  # fewer than 32 lanes' worth: one batch
-        ("cpu", 1, 2, 128, 32),
-        ("cpu", 1, 2, 1024, 32),
-        ("cpu", 2, 2, 256, 32),  # a core each: 16 lanes each
-        ("cpu", 1, 16, 200, None),  # 16 cores: 200 trials as one batch
-        ("cpu", 1, 16, 1024, 256),
-        ("gpu", 1, 16, 1000, None),
-        ("gpu", 1, 16, 2800, 700),
-        ("gpu", 1, 2, 16384, 4096),
-        ("gpu", 2, 16, 32768, 8192),
-        ("tpu", 1, 16, 16384, None),  # not measured: one batch
+        ("cpu", 1, 60, None),  # fewer than 16 lanes' worth: one batch
+        ("cpu", 1, 100, 25),
+        ("cpu", 1, 1024, 32),  # at most 32 a device
+        ("cpu", 2, 100, None),  # 12 a device
+        ("cpu", 2, 144, 36),  # the quick sweep on two cores: 18 each
+        ("cpu", 2, 2048, 64),
+        ("cpu", 16, 16384, 512),
+        ("gpu", 1, 1000, None),
+        ("gpu", 1, 2800, 700),
+        ("gpu", 1, 16384, 4096),
+        ("gpu", 2, 32768, 8192),
+        ("tpu", 1, 16384, None),  # not measured: one batch
     ],
 )
-def test_default_lanes(platform, devices, cores, chunk, lanes, monkeypatch):
+def test_default_lanes(platform, devices, chunk, lanes):
+    """Lanes per device, whatever the machine's cores (a CPU device is a core,
+    `hgjax.host.cores`), shared among the devices."""
+
     class Device:
         pass
 
     Device.platform = platform
-    monkeypatch.setattr(os, "cpu_count", lambda: cores)
     assert default_lanes([Device()] * devices, chunk) == lanes
 
 

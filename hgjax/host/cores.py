@@ -1,10 +1,10 @@
 """One JAX CPU device per core, for the commands that run trials.
 
-XLA:CPU runs one program's small operations on about one thread: a chunk of 32 lanes
-on one CPU device kept one of two cores busy (PERFORMANCE.md, v20). Given one device per
+XLA:CPU runs one program's small operations on about one thread: a lane pool on one
+CPU device kept about 1.3 of two cores busy (PERFORMANCE.md, v20). Given one device per
 core, the runner's `shard_map` (`program.batch_function`) steps a share of each chunk on
-every core, each device its own while loop, and the lane pool's width is the cores'
-(`program.pool_bounds`), so the outcomes are the same to the bit.
+every core, each device its own while loop and lane pool (`program.POOL_LANES`, per
+device); every trial ends as on one device, to the bit.
 
 JAX takes its CPU device count once, when its backend starts: `every_core` must run
 before anything uses JAX. A count the user chose (`JAX_NUM_CPU_DEVICES`, or

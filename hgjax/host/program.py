@@ -8,7 +8,6 @@ lane pool, or as one batch) over one device or several, and runs every chunk on 
 from __future__ import annotations
 
 import dataclasses
-import os
 import time
 
 import jax
@@ -30,16 +29,18 @@ from scenes.triangles import padded, stack
 DEFAULT_CHUNK = {"cpu": 1024, "gpu": 16384}
 """Trials per chunk and device when neither the sweep nor the command says: on a GPU a
 probe of 16,384 trials costs about 3 times one of 2,800 (H100), so bigger is faster."""
-POOL_LANES = {"cpu": (16, 16), "gpu": (512, 4096)}
-"""(fewest, most) lanes per device of the lane pool when the command does not say — on
-the CPU per core, the machine's cores shared among its devices: a chunk gets one lane
-per `POOL_MIN_CHUNK` of its trials, at most the most; with fewer lanes than the fewest
-it steps as one batch (so does a platform not listed).
+POOL_LANES = {"cpu": (16, 32), "gpu": (512, 4096)}
+"""(fewest, most) lanes per device of the lane pool when the command does not say: a
+chunk gets one lane per `POOL_MIN_CHUNK` of its trials on each device, at most the most;
+with fewer lanes than the fewest it steps as one batch (so does a platform not listed).
 Measured (PERFORMANCE.md): on the 2-core CPU 32 lanes ran 144 concave-cube trials 2.0×
-faster than one batch (the pool compiles longer there, hence no pool below 128 trials);
-on the H100's 16-core host 200 trials ran 2.2× faster as one batch than on 32 lanes
-(XLA spreads a batch over the cores), hence lanes per core; on an H100, 16,384 trials on
-4,096 lanes 1.27× and 2,800 on 933 lanes 1.09× faster than one batch."""
+faster than one batch (the pool compiles longer there, hence no pool below 16 lanes a
+device); with one CPU device per core (`hgjax.host.cores`) 32 lanes a device ran 2,048
+trials faster than 16, 48 or 64 (v20), as 32 did on one device for both cores (v17); on
+an H100, 16,384 trials on 4,096 lanes 1.27× and 2,800 on 933 lanes 1.09× faster than one
+batch. (One CPU device for all 16 cores of the H100's host ran 200 trials 2.2× faster
+as one batch than on 32 lanes, XLA spreading the batch over the cores: not the
+commands' default since v20, and not measured with a device per core.)"""
 POOL_MIN_CHUNK = 4
 CLUSTERED_PLATFORMS = ("cpu",)
 """Device platforms whose casts go through the clusters of triangles; elsewhere every ray
@@ -75,19 +76,15 @@ def make_model(
     return model if controllers is None else model.with_controllers(controllers)
 
 
-def pool_bounds(platform: str, devices: int = 1) -> tuple[int, int]:
-    """`POOL_LANES` of a device of `platform`, one of `devices` on this machine."""
-    fewest, most = POOL_LANES.get(platform, (0, 0))
-    if platform == "cpu":
-        cores = max(1, (os.cpu_count() or 1) // devices)
-        fewest, most = fewest * cores, most * cores
-    return fewest, most
+def pool_bounds(platform: str) -> tuple[int, int]:
+    """`POOL_LANES` of a device of `platform`."""
+    return POOL_LANES.get(platform, (0, 0))
 
 
 def pool_width(platform: str, chunk: int, devices: int = 1) -> int:
     """Lanes per device that a chunk of `chunk` trials on `devices` devices of `platform`
     would get from `POOL_LANES`, before the floor below which it steps as one batch."""
-    return min(pool_bounds(platform, devices)[1], chunk // devices // POOL_MIN_CHUNK)
+    return min(pool_bounds(platform)[1], chunk // devices // POOL_MIN_CHUNK)
 
 
 def default_lanes(devices, chunk: int) -> int | None:
@@ -95,7 +92,7 @@ def default_lanes(devices, chunk: int) -> int | None:
     command does not say (None: step the chunk as one batch)."""
     platform = devices[0].platform
     per = pool_width(platform, chunk, len(devices))
-    if per < max(pool_bounds(platform, len(devices))[0], 1):
+    if per < max(pool_bounds(platform)[0], 1):
         return None
     return per * len(devices)
 

@@ -67,7 +67,7 @@ def key_parts(text: str, chunk_size: int | None, lanes: int | None, devices) -> 
         "versions": program_cache.versions(PACKAGES),
         "config": program_cache.config(),
         "backend": program_cache.backend(devices),
-        "cores": os.cpu_count(),  # the default lanes (`program.pool_bounds`)
+        "cores": os.cpu_count(),  # the CPU devices a command gets (`cores.every_core`)
     }
 
 

@@ -1,7 +1,7 @@
 """One JAX CPU device per core, for the commands that run trials.
 
-XLA:CPU runs one program's small operations on about one thread: a lane pool on one
-CPU device kept about 1.3 of two cores busy (PERFORMANCE.md, v20). Given one device per
+XLA:CPU runs one program's small operations on about one thread: on one CPU device the
+study's lane pool left much of the second of two cores idle (PERFORMANCE.md, v20). Given one device per
 core, the runner's `shard_map` (`program.batch_function`) steps a share of each chunk on
 every core, each device its own while loop and lane pool (`program.POOL_LANES`, per
 device); every trial ends as on one device, to the bit.

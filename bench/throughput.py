@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -35,7 +36,14 @@ def run_bench(tree: Path, extra: list[str]) -> dict:
         )
         if done.returncode != 0:
             sys.exit(f"throughput: the bench in {tree} failed:\n{done.stderr[-3000:]}")
-        return {p["path"]: p for p in json.loads(out.read_text())["paths"]}
+        return {_path(p["path"]): p for p in json.loads(out.read_text())["paths"]}
+
+
+def _path(name: str) -> str:
+    """A row's path without the CPU's device count (which v20 added to its name: "hgjax,
+    CPU (2 devices), one batch") or the pool's width ("50-lane pool"), so that the rows
+    of two revisions meet; each run's line above names them in full."""
+    return re.sub(r"\d+-lane pool", "lane pool", re.sub(r"CPU \(\d+ devices?\)", "CPU", name))
 
 
 def main() -> int:
@@ -52,7 +60,7 @@ def main() -> int:
                 rows = run_bench(tree, args.bench_args)
                 runs[name].append(rows)
                 print(f"{name}: " + ", ".join(
-                    f"{p} {r['trials_per_s']:.1f}/s ({r['ratio_to_serial']:.1f}x serial, "
+                    f"{r['path']} {r['trials_per_s']:.1f}/s ({r['ratio_to_serial']:.1f}x serial, "
                     f"agree {r['agreement']:.0%})" for p, r in rows.items()
                 ), flush=True)  # fmt: skip
     print()

@@ -6,6 +6,7 @@ stderr, with the parts that came before the first trial."""
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -95,6 +96,13 @@ def test_on_two_devices_a_warm_rerun_writes_the_bytes_of_one(cold):
     one = (root / "cold/trials.parquet").read_bytes()
     assert (root / "two/trials.parquet").read_bytes() == one
     assert (root / "two-again/trials.parquet").read_bytes() == one
+    # Without the kept executable the kept program's call is lowered over arguments on
+    # the devices' mesh, which only the long way places: it goes that way (its compile
+    # served by XLA's cache) and writes the same bytes.
+    shutil.rmtree(root / "cache-two/executables")
+    parts, _ = _run(sweep, root / "two-third", root / "cache-two", devices=2)
+    assert "mesh build" in parts and "lower" in parts, parts
+    assert (root / "two-third/trials.parquet").read_bytes() == one
 
 
 def test_another_sweep_text_starts_the_long_way(cold):

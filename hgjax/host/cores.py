@@ -1,10 +1,10 @@
 """One JAX CPU device per core, for the commands that run trials.
 
 XLA:CPU runs one program's small operations on about one thread: on one CPU device the
-study's lane pool left much of the second of two cores idle (PERFORMANCE.md, v20). Given one device per
-core, the runner's `shard_map` (`program.batch_function`) steps a share of each chunk on
-every core, each device its own while loop and lane pool (`program.POOL_LANES`, per
-device); every trial ends as on one device, to the bit.
+study's lane pool left much of the second of two cores idle (PERFORMANCE.md, v20).
+Given one device per core, the runner's `shard_map` (`program.batch_function`) steps a
+share of each chunk on every core, each device its own while loop and lane pool
+(`program.POOL_LANES`, per device); every trial ends as on one device, to the bit.
 
 JAX takes its CPU device count once, when its backend starts: `every_core` must run
 before anything uses JAX. A count the user chose (`JAX_NUM_CPU_DEVICES`, or

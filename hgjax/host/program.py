@@ -153,16 +153,14 @@ def batch_function(devices: list, lanes: int | None = None):
     rep, split = NamedSharding(mesh, whole), NamedSharding(mesh, trials)
 
     def put(tree, sharding):  # Python's scalars stay scalars, as on one device
-        return jax.tree.map(lambda x: x if _scalar(x) else jax.device_put(x, sharding), tree)
+        return jax.tree.map(
+            lambda x: x if program_cache.scalar(x) else jax.device_put(x, sharding), tree
+        )
 
     def place(model, params, inputs, count):
         return put(model, rep), put(params, rep), put(inputs, split), put(count, rep)
 
     return jax.jit(sharded), place
-
-
-def _scalar(x) -> bool:
-    return isinstance(x, int | float | bool)
 
 
 class Program:

@@ -315,9 +315,14 @@ def placed(compiled: jax.stages.Compiled, leaves) -> list:
     stay as they are, weakly typed as the program was traced with them."""
     shardings = compiled.input_shardings[0]
     return [
-        leaf if isinstance(leaf, int | float | bool) else jax.device_put(leaf, sharding)
+        leaf if scalar(leaf) else jax.device_put(leaf, sharding)
         for leaf, sharding in zip(leaves, shardings, strict=True)
     ]
+
+
+def scalar(x) -> bool:
+    """Whether an argument is one of Python's scalars (weakly typed to JAX)."""
+    return isinstance(x, int | float | bool)
 
 
 def executable_path(key: str) -> Path:

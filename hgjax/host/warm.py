@@ -180,7 +180,10 @@ def start(sweep_file: Path, chunk_size: int | None, lanes: int | None, out: Path
         return None
     meta, leaves = kept
     program_cache.enable_compilation_cache()
-    compiled = program_cache.load_compiled(meta["program"], leaves)
+    if len(devices) == 1:
+        compiled = program_cache.load_compiled(meta["program"], leaves)
+    else:  # the kept program's call lowers over arguments placed on the mesh: the long way
+        compiled = program_cache.load_executable(meta["program"])
     if compiled is None:
         return None
     args = program_cache.placed(compiled, leaves)

@@ -127,7 +127,8 @@ def run_hgjax(rows, devices, batch: int | None = None, lanes=None, mesh=None, cl
     the trials `rows` on `devices` (a list: one device, or several sharing each batch as
     the runner's program does).
 
-    batch: trials per call (default all of `rows`), rounded up to a multiple of the devices.
+    batch: trials per call (default all of `rows`), at most all of them, rounded up to a
+      multiple of the devices (`program.chunk_size`).
     lanes: the lane pool's width in all (`program.Program`); None steps each batch whole.
     mesh: (vertices, faces) in place of the concave cube's own.
     clusters: True or False casts through the clusters or by brute force on the
@@ -141,9 +142,8 @@ def run_hgjax(rows, devices, batch: int | None = None, lanes=None, mesh=None, cl
     with jax.default_device(device):
         objects = stack([triangles_from_mesh(vertices, faces, padded(len(faces)))])
         model = Model(hand=make_hand(), objects=objects, clustered=cast)
-        size = batch or len(rows)
+        size = program.chunk_size(devices, batch or len(rows), len(rows))
         chunks = [rows.iloc[i : i + size] for i in range(0, len(rows), size)]
-        size = -(-size // len(devices)) * len(devices)
         inputs = [trial_inputs(c, size) for c in chunks]
         compiled = program.Program(devices, model, params, inputs[0], lanes, disk=False)
         compiled(model, params, inputs[0])  # warm: the first call moves the constants

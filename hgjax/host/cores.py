@@ -30,7 +30,8 @@ def cores() -> int:
 
 
 def chosen() -> bool:
-    """Whether the user set the CPU device count (or JAX's backend has already started)."""
+    """Whether the user set the CPU device count, or JAX is already imported (it read the
+    count then: setting it now would only mislead the processes this one starts)."""
     return VARIABLE in os.environ or FLAG in os.environ.get("XLA_FLAGS", "") or "jax" in sys.modules
 
 

@@ -320,9 +320,14 @@ def placed(compiled: jax.stages.Compiled, leaves) -> list:
     ]
 
 
+SCALARS = {"float": float, "int": int, "bool": bool}
+"""Python's scalars among a program's arguments (the controllers' parameters): weakly
+typed to JAX, passed as they are (`placed`) and kept as their values (`warm.save`)."""
+
+
 def scalar(x) -> bool:
-    """Whether an argument is one of Python's scalars (weakly typed to JAX)."""
-    return isinstance(x, int | float | bool)
+    """Whether an argument is one of Python's scalars (`SCALARS`)."""
+    return type(x) in SCALARS.values()
 
 
 def executable_path(key: str) -> Path:

@@ -45,10 +45,6 @@ PACKAGES = (*program_cache.PACKAGES, "scipy", "pandas", "trimesh", "coacd")
 """The packages the arguments are made with (poses by SciPy, meshes by trimesh, a
 physics object's pieces by CoACD), beside those of the program."""
 
-SCALARS = {"float": float, "int": int, "bool": bool}
-"""Python's scalars among the arguments (the controllers' parameters): weakly typed
-to JAX, kept as their values and given back as the same Python numbers."""
-
 
 @functools.cache
 def sources_digest() -> str:
@@ -98,7 +94,7 @@ def save(key: str, program, args, model, first: tuple[int, int], triangles: int)
     that program (its key, batch and lanes); `first`: the chunk's first and last trial
     ids; `triangles`: the model's padded triangle count."""
     leaves = jax.tree.leaves(args)
-    scalars = {i: type(x).__name__ for i, x in enumerate(leaves) if type(x) in SCALARS.values()}
+    scalars = {i: type(x).__name__ for i, x in enumerate(leaves) if program_cache.scalar(x)}
     if any(jax.typeof(leaf).weak_type for i, leaf in enumerate(leaves) if i not in scalars):
         return  # a weakly typed array would come back strong: another program's call
     info = {
@@ -132,7 +128,7 @@ def load(key: str) -> tuple[dict, list[np.ndarray]] | None:
             info = json.loads(str(data["info"]))
             leaves = [data[f"leaf{i}"] for i in range(len(data.files) - 1)]
         for i, kind in info["scalars"].items():  # Python's scalars again, as given
-            leaves[int(i)] = SCALARS[kind](leaves[int(i)])
+            leaves[int(i)] = program_cache.SCALARS[kind](leaves[int(i)])
     except Exception:  # absent, truncated, or not ours: the run starts the long way
         return None
     return info, leaves

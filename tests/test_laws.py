@@ -138,6 +138,8 @@ def test_one_program_runs_each_trial_on_its_own_controller():
         outcome=None,
         key=None,
         history=None,
+        stage=None,
+        clear=None,
     )
     which = np.array([0, 1, 1, 0], np.int32)
     batch = jax.tree.map(lambda a: jnp.broadcast_to(a, (len(which), *a.shape)), trial)

@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from hgjax.names import Outcome
 from hgjax.reference import serial
-from hgjax.trial import kinematics, pool, rollout
+from hgjax.trial import kinematics, pool, probe, rollout
 from hgjax.trial.model import Model
 from hgjax.trial.params import ControllerParams
 from hgjax.trial.sensing import seed_words
@@ -190,6 +190,8 @@ def test_a_timeout_is_told_settled_or_cycling_at_the_end(ended, spread, outcome)
         outcome=jnp.asarray(int(ended)),
         key=None,
         history=history,
+        stage=None,
+        clear=None,
     )
     inputs = rollout.TrialInputs(
         quat=None, pos=None, step_size=jnp.asarray(0.002), controller=None, seed=None, obj=None
@@ -197,3 +199,24 @@ def test_a_timeout_is_told_settled_or_cycling_at_the_end(ended, spread, outcome)
     res = rollout.result(inputs, s)
     assert Outcome(int(res.outcome)) == outcome
     assert float(res.spread_steps) == pytest.approx(spread * 15 / 16 / 0.002)
+
+
+def test_lane_pool_casts_and_reaches_at_two_sites_whatever_a_lanes_stage(model, monkeypatch):
+    """The pool's program holds one touch for every stage (`probe.touch`: the open hand's
+    check, the first touch and the probes): two casts (a touch's rays, then its links)
+    and two IKs (the first touch's approach, then the reach), counted as the program is
+    traced; the refills start trials without a cast or an IK of their own."""
+    calls = {"cast": 0, "ik": 0}
+
+    def counted(name, fn):
+        def wrapper(*args, **kwargs):
+            calls[name] += 1
+            return fn(*args, **kwargs)
+
+        return wrapper
+
+    monkeypatch.setattr(probe, "_cast", counted("cast", probe._cast))
+    monkeypatch.setattr(kinematics, "ik", counted("ik", kinematics.ik))
+    inputs = _inputs(_poses(3, 4), np.full(4, 0.004), np.arange(4) % 2 == 1, 0)
+    jax.jit(lambda m, p, i: pool.pool(m, p, i, lanes=2, segment=3)).trace(model, PARAMS, inputs)
+    assert calls == {"cast": 2, "ik": 2}

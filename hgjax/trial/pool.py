@@ -4,9 +4,9 @@
 whose cost grows with the lanes (a CPU, a GPU at large batch) the finished ones are paid
 for. A pool steps L lanes `segment` probes at a time; after each segment, once
 `REFILL_FRACTION` of the lanes are free, the finished trials' results are written out and
-the free lanes start the next trials of the queue (their first touch). Each trial still
-goes `init`, then `step` until it ends, exactly as in `rollout.simulate`, so the results
-are those of `rollout.batch`.
+the free lanes start the next trials of the queue (`rollout.fresh`: their first touch is
+their first steps). Each trial goes `fresh`, then `step` until it ends, exactly as in
+`rollout.simulate`, so the results are those of `rollout.batch`.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import jax.numpy as jnp
 from hgjax.names import Outcome
 from hgjax.trial.model import Model
 from hgjax.trial.params import ControllerParams
-from hgjax.trial.rollout import Result, Trial, TrialInputs, finish, init, running, step
+from hgjax.trial.rollout import Result, Trial, TrialInputs, finish, fresh, running, step
 
 SEGMENT = 16
 """Probes a `pool` steps between looks at which lanes are free."""
@@ -56,9 +56,9 @@ def pool(
     n = inputs.step_size.shape[0]
     count = jnp.int32(n) if count is None else jnp.clip(count, 0, n).astype(jnp.int32)
     advance = jax.vmap(lambda i, s: step(model, params, i, s))
-    # Jitted so that the shapes of its states and the refills' first touches come from one
-    # trace of `init` (the jit's cache), not two.
-    start = jax.jit(jax.vmap(lambda i: init(model, params, i)))
+    # Jitted so that the shapes of its states and the refills' trials come from one trace
+    # of `fresh` (the jit's cache), not two.
+    start = jax.jit(jax.vmap(lambda i: fresh(model, params, i)))
     done = jax.vmap(lambda i, s: finish(model, params, i, s))
     take = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)  # noqa: E731
     s0 = _empty_lanes(jax.eval_shape(start, take(inputs, jnp.zeros(lanes, jnp.int32))))

@@ -99,52 +99,186 @@ def _accept(model, params, pose, q, reach: kinematics.Reach, want):
     return ok, jnp.where(jnp.repeat(ok, DOFS_PER_FINGER), reach.q, q)
 
 
-def probe(model: Model, params: ControllerParams, pose: Pose, at: Contact, dx, move) -> Touch:
-    """Probe with the fingers in `move` (k,) from their contacts `at` by dx (k, 3), m."""
-    q, x, n = at
+OPEN, CLOSE, SEARCH = 0, 1, 2
+"""A trial's stages, as `touch` takes them: the open hand's links checked against the
+object, the hand closed to its first touch, then the search's probes."""
+
+
+class _Rays(NamedTuple):
+    """The 3k rays of a touch's cast, three blocks of k (one ray per finger each)."""
+
+    origin: jnp.ndarray  # (3k, 3) m
+    direction: jnp.ndarray  # (3k, 3) unit
+    length: jnp.ndarray  # (3k,) m
+
+
+def touch(model: Model, params: ControllerParams, pose: Pose, at: Contact, dx, move, stage):
+    """One touch of a trial at its `stage` (OPEN, CLOSE or SEARCH; may be traced), and
+    whether the open hand is clear of the object (per trial, meaningful after OPEN).
+
+    OPEN casts the open hand's links (`links_clear` of `open_points`); its touch is no
+    touch (`ok` false everywhere). CLOSE is `first_touch`'s touch; SEARCH is `probe`'s
+    probe of the fingers in `move` by dx (k, 3) from their contacts `at`. Every stage
+    casts its rays through one cast, reaches through one IK loop (CLOSE's waypoints, one
+    target otherwise) and checks its links through one more cast, so that a program
+    stepping trials at every stage at once (`rollout.step`) holds each of them once.
+    """
+    dtype = at.x.dtype
+    k = at.x.shape[0]
+    opening, closing, search = stage == OPEN, stage == CLOSE, stage == SEARCH
+    open_pts = jnp.asarray(open_points(), dtype)  # (k, 4, 3)
+    start, c_dir, c_len = _closing_lines(open_pts)
+    probe_rays, plan = _probe_rays(params, at, dx)
+    none = jnp.zeros(k, dtype)
+    close_rays = _Rays(
+        jnp.concatenate([start, start, start]),
+        jnp.concatenate([c_dir, c_dir, c_dir]),
+        jnp.concatenate([c_len, none, none]),  # the closing line, then two rays of no length
+    )
+    open_rays = _Rays(*_link_rays(open_pts, params))
+    rays = jax.tree.map(
+        lambda o, c, p: jnp.where(opening, o, jnp.where(closing, c, p)),
+        open_rays,
+        close_rays,
+        probe_rays,
+    )
+    hits = _cast(model, pose, *rays)
+    clear = jnp.all(_clear(hits.hit, open_pts))
+    blocked = jax.tree.map(lambda v: v[:k], hits)
+    found = _probe_found(params, plan, hits, move)
+    # Where CLOSE meets the object: the closing line's first hit (else its start).
+    closed_x = jnp.where(blocked.hit[:, None], start + blocked.dist[:, None] * c_dir, start)
+    touched = jnp.where(closing, blocked.hit, jnp.where(search, found.touched, False))
+    # CLOSE follows its line in `APPROACH_STAGES` waypoints, the distal link held along
+    # it, then settles the tip without that hold; a probe reaches its touch at once.
+    frac = jnp.arange(1, APPROACH_STAGES + 1, dtype=dtype) / APPROACH_STAGES
+    waypoints = start + frac[:, None, None] * (closed_x - start)
+    target = jnp.where(
+        closing, closed_x, jnp.where(search & touched[:, None], found.x, at.x)
+    )
+    q0 = jnp.asarray(open_pose(), dtype)
+    keep, reach = _reach(
+        model.hand,
+        jnp.where(closing, q0, at.q),
+        waypoints,
+        jnp.where(closing, APPROACH_STAGES, 0),
+        target,
+    )
+    ok, q_new = _accept(model, params, pose, keep, reach, touched)
+    first = Touch(
+        ok=ok, at=Contact(q_new, closed_x, blocked.normal), path=blocked.dist,
+        reach_failed=touched & ~ok,
+    )
+    probed = Touch(
+        ok=ok,
+        at=Contact(
+            q=q_new,
+            x=jnp.where(ok[:, None], found.x, at.x),
+            n=jnp.where(ok[:, None], found.n, at.n),
+        ),
+        path=jnp.where(move, found.path, 0.0),
+        reach_failed=touched & ~ok,
+    )
+    return jax.tree.map(lambda c, p: jnp.where(closing, c, p), first, probed), clear
+
+
+def _closing_lines(open_pts):
+    """Each fingertip's closing line from the open hand toward the other finger (toward
+    x = 0): start (k, 3), unit direction (k, 3), length (k,)."""
+    start = open_pts[:, -1]
+    direction, length = _unit(start * jnp.array([-1.0, 0.0, 0.0], start.dtype))
+    return start, direction, length
+
+
+class _Plan(NamedTuple):
+    """A probe's path before the cast: where it starts and how it moves."""
+
+    start: jnp.ndarray  # (k, 3) the retracted tip, m
+    dx: jnp.ndarray  # (k, 3) the translation, m
+    t_dir: jnp.ndarray  # (k, 3) its unit direction
+    t_len: jnp.ndarray  # (k,) its length, m
+    n: jnp.ndarray  # (k, 3) the normals it retracts along
+    depth: jnp.ndarray  # (k,) how far beyond an edge a step past it ends, m
+    low: jnp.ndarray  # (k, 3) where the wrap round an edge starts, m
+
+
+def _probe_rays(params: ControllerParams, at: Contact, dx) -> tuple[_Rays, _Plan]:
+    """A probe's rays: the translation, the approach and the wrap round an edge."""
+    _, x, n = at
     start = x + params.clearance * n
     t_dir, t_len = _unit(dx)
     reach = jnp.full(x.shape[:1], params.approach_max, x.dtype)
     depth = params.clearance + t_len  # a step past an edge ends about this far beyond it
     low = start + dx - depth[:, None] * n
-    # The translation, the approach and the wrap round an edge, cast together.
-    k = x.shape[0]
-    hits = _cast(
-        model,
-        pose,
+    rays = _Rays(
         jnp.concatenate([start, start + dx, low]),
         jnp.concatenate([t_dir, -n, -t_dir]),
         jnp.concatenate([t_len, reach, t_len + params.clearance]),
     )
+    return rays, _Plan(start, dx, t_dir, t_len, n, depth, low)
+
+
+class _Found(NamedTuple):
+    touched: jnp.ndarray  # (k,) bool a finger in `move` met the surface
+    x: jnp.ndarray  # (k, 3) where, m
+    n: jnp.ndarray  # (k, 3) the true normal there
+    path: jnp.ndarray  # (k,) the length of the tip's motion, m
+
+
+def _probe_found(params: ControllerParams, plan: _Plan, hits: geometry.Hit, move) -> _Found:
+    """What a probe's cast found: first what the motion ran into, then the approach,
+    then the wrap round an edge."""
+    k = plan.start.shape[0]
     blocked, a, wrap = (jax.tree.map(lambda v, i=i: v[i * k : (i + 1) * k], hits) for i in range(3))
-    # First what the motion ran into, then the approach, then the wrap round an edge.
     first_b = blocked.hit
     first_a = ~first_b & a.hit
     first_w = ~first_b & ~a.hit & wrap.hit
-    touched = move & (first_b | first_a | first_w)
     x_new = jnp.where(
         first_b[:, None],
-        start + blocked.dist[:, None] * t_dir,
+        plan.start + blocked.dist[:, None] * plan.t_dir,
         jnp.where(
-            first_a[:, None], start + dx - a.dist[:, None] * n, low - wrap.dist[:, None] * t_dir
+            first_a[:, None],
+            plan.start + plan.dx - a.dist[:, None] * plan.n,
+            plan.low - wrap.dist[:, None] * plan.t_dir,
         ),
     )
     n_new = jnp.where(
         first_b[:, None], blocked.normal, jnp.where(first_a[:, None], a.normal, wrap.normal)
     )
     # A missed approach goes the whole way down and back up to the wrap's depth.
-    missed = 2 * params.approach_max - depth + wrap.dist
+    missed = 2 * params.approach_max - plan.depth + wrap.dist
     path = params.clearance + jnp.where(
-        first_b, blocked.dist, t_len + jnp.where(first_a, a.dist, missed)
+        first_b, blocked.dist, plan.t_len + jnp.where(first_a, a.dist, missed)
     )
-    reach = kinematics.ik(model.hand, q, jnp.where(touched[:, None], x_new, x))
-    ok, q_new = _accept(model, params, pose, q, reach, touched)
-    return Touch(
-        ok=ok,
-        at=Contact(q=q_new, x=jnp.where(ok[:, None], x_new, x), n=jnp.where(ok[:, None], n_new, n)),
-        path=jnp.where(move, path, 0.0),
-        reach_failed=touched & ~ok,
-    )
+    return _Found(move & (first_b | first_a | first_w), x_new, n_new, path)
+
+
+def _reach(hand, q, waypoints, approach, target):
+    """IK from q through the first `approach` (may be traced) of `waypoints` (S, k, 3),
+    the fingertip's axis held along the closing line, then to `target` (k, 3) without
+    that hold, each from where the last left the fingers: the joint angles before the
+    last IK, and its `kinematics.Reach`. A probe (`approach` 0) is one IK."""
+    pitch = jnp.full(waypoints.shape[1:2], jnp.pi / 2, q.dtype)  # along the closing line
+    weight = jnp.asarray(PITCH_WEIGHT, q.dtype)
+
+    def body(c):
+        i, q = c
+        return i + 1, kinematics.ik(hand, q, waypoints[i], pitch, weight).q
+
+    _, q = jax.lax.while_loop(lambda c: c[0] < approach, body, (0, q))
+    return q, kinematics.ik(hand, q, target)
+
+
+def probe(model: Model, params: ControllerParams, pose: Pose, at: Contact, dx, move) -> Touch:
+    """Probe with the fingers in `move` (k,) from their contacts `at` by dx (k, 3), m."""
+    return touch(model, params, pose, at, dx, move, SEARCH)[0]
+
+
+def opening(dtype) -> Contact:
+    """The open hand as a trial's contacts before its first touch: the open pose, the
+    fingertips where they are, no normals."""
+    tips = jnp.asarray(open_points(), dtype)[:, -1]
+    return Contact(q=jnp.asarray(open_pose(), dtype), x=tips, n=jnp.zeros_like(tips))
 
 
 def first_touch(model: Model, params: ControllerParams, pose: Pose) -> tuple[Touch, jnp.ndarray]:
@@ -156,36 +290,11 @@ def first_touch(model: Model, params: ControllerParams, pose: Pose) -> tuple[Tou
     held along the line, then settles the tip on the touch without that hold.
 
     Returns a `Touch` (`ok` false for a finger that met nothing, or whose touch is out
-    of reach) and whether the open hand is clear of the object.
+    of reach) and whether the open hand is clear of the object: `touch` at OPEN, then
+    at CLOSE, as a trial takes them.
     """
-    dtype = model.objects.v0.dtype
-    q0 = jnp.asarray(open_pose(), dtype)
-    open_pts = jnp.asarray(open_points(), dtype)  # (k, 4, 3)
-    start = open_pts[:, -1]
-    direction, length = _unit(start * jnp.array([-1.0, 0.0, 0.0], dtype))  # toward x = 0
-    # The closing lines and the open hand's links, cast together.
-    links = _link_rays(open_pts, params)
-    k = start.shape[0]
-    hits = _cast(
-        model,
-        pose,
-        *(jnp.concatenate([v, w]) for v, w in zip((start, direction, length), links, strict=True)),
-    )
-    hit = jax.tree.map(lambda v: v[:k], hits)
-    open_clear = _clear(hits.hit[k:], open_pts)
-    x = jnp.where(hit.hit[:, None], start + hit.dist[:, None] * direction, start)
-    pitch = jnp.full(x.shape[:1], jnp.pi / 2, dtype)  # fingertip axis along the closing line
-    frac = jnp.arange(1, APPROACH_STAGES + 1, dtype=dtype) / APPROACH_STAGES
-    targets = jnp.concatenate([start + frac[:, None, None] * (x - start), x[None]])
-    weights = jnp.append(jnp.full(APPROACH_STAGES, PITCH_WEIGHT, dtype), 0.0)
-
-    def stage(q, waypoint):
-        target, weight = waypoint
-        reach = kinematics.ik(model.hand, q, target, pitch, weight)
-        return reach.q, reach
-
-    _, stages = jax.lax.scan(stage, q0, (targets, weights))
-    last = jax.tree.map(lambda a: a[-1], stages)
-    ok, q = _accept(model, params, pose, stages.q[-2], last, hit.hit)
-    touch = Touch(ok=ok, at=Contact(q, x, hit.normal), path=hit.dist, reach_failed=hit.hit & ~ok)
-    return touch, jnp.all(open_clear)
+    at = opening(model.objects.v0.dtype)
+    dx, move = jnp.zeros_like(at.x), jnp.ones(at.x.shape[:1], bool)
+    _, clear = touch(model, params, pose, at, dx, move, OPEN)
+    closed, _ = touch(model, params, pose, at, dx, move, CLOSE)
+    return closed, clear

@@ -63,6 +63,8 @@ class Trial(NamedTuple):
     outcome: jnp.ndarray  # () int32 `Outcome`: RUNNING until the trial ends (see `result`)
     key: jnp.ndarray  # PRNG key of the sensing noise
     history: jnp.ndarray  # (HISTORY, k, 3) latest contacts, a ring buffer
+    stage: jnp.ndarray  # () int32 `probe.OPEN`, `CLOSE` or `SEARCH`: what its next step does
+    clear: jnp.ndarray  # () bool the open hand's links miss the object (known after OPEN)
 
 
 class Result(NamedTuple):
@@ -91,25 +93,6 @@ def _elapsed(touch: probe.Touch, move, params):
     if touch.time is not None:
         return touch.time
     return jnp.max(jnp.where(move, touch.path / params.speed + params.dwell, 0.0))
-
-
-def _first_touch(model: Model, params: ControllerParams, pose: Pose, key):
-    """The first touch, its sensed normals (k, 3) and whether the open hand is clear, in
-    the model's sensing; `key` draws the sensor noise."""
-    if model.sensing == "physics":
-        touch, clear = physics.first_touch(model, params, pose, key)
-        return touch, touch.at.n, clear
-    touch, clear = probe.first_touch(model, params, pose)
-    return touch, sensing.sense(key, touch.at.n, params), clear
-
-
-def _probe(model: Model, params: ControllerParams, pose: Pose, at: Contact, dx, move, key):
-    """One probe and its sensed normals (k, 3), in the model's sensing."""
-    if model.sensing == "physics":
-        touch = physics.probe(model, params, pose, at, dx, move, key)
-        return touch, touch.at.n
-    touch = probe.probe(model, params, pose, at, dx, move)
-    return touch, sensing.sense(key, touch.at.n, params)
 
 
 def _finite(*trees):
@@ -207,11 +190,32 @@ def _positions(members, count: int) -> np.ndarray:
     return at
 
 
+def fresh(model: Model, params: ControllerParams, inputs: TrialInputs) -> Trial:
+    """The trial before its first touch: the open hand, nothing touched or sensed yet,
+    running at stage OPEN. Its first two `step`s check the open hand and close it to the
+    first touch (geometric sensing)."""
+    at = probe.opening(model.objects.v0.dtype)
+    k = at.x.shape[0]
+    none = probe.Touch(
+        ok=jnp.zeros(k, bool), at=at, path=jnp.zeros(k, at.x.dtype), reach_failed=jnp.zeros(k, bool)
+    )
+    s = _started(model, params, sensing.noise_key(inputs.seed), none, at.n, jnp.asarray(False))
+    return s._replace(
+        fingers=machine.init(k, at.x.dtype),
+        outcome=jnp.int32(Outcome.RUNNING),
+        stage=jnp.int32(probe.OPEN),
+    )
+
+
 def init(model: Model, params: ControllerParams, inputs: TrialInputs) -> Trial:
-    """The trial after the first touch, every controller's fingers in their `init` state."""
-    key, sub = jax.random.split(sensing.noise_key(inputs.seed))
-    touch, n, clear = _first_touch(model, params, _pose(inputs), sub)
-    return _started(model, params, key, touch, n, clear)
+    """The trial after the first touch, every controller's fingers in their `init` state:
+    `fresh`, then its steps OPEN and CLOSE (physics sensing: `physics.first_touch`)."""
+    if model.sensing == "physics":
+        key, sub = jax.random.split(sensing.noise_key(inputs.seed))
+        touch, clear = physics.first_touch(model, params, _pose(inputs), sub)
+        return _started(model, params, key, touch, touch.at.n, clear)
+    s = fresh(model, params, inputs)
+    return step(model, params, inputs, step(model, params, inputs, s))
 
 
 def _started(model: Model, params: ControllerParams, key, touch: probe.Touch, n, clear) -> Trial:
@@ -241,11 +245,16 @@ def _started(model: Model, params: ControllerParams, key, touch: probe.Touch, n,
         outcome=outcome.astype(jnp.int32),
         key=key,
         history=jnp.broadcast_to(x, (HISTORY,) + x.shape),
+        stage=jnp.int32(probe.SEARCH),
+        clear=clear,
     )
 
 
 def step(model: Model, params: ControllerParams, inputs: TrialInputs, s: Trial) -> Trial:
-    """One control step: the controller, one probe per active finger, the state machine.
+    """One control step: the controller, one probe per active finger, the state machine;
+    or, for a trial at stage OPEN or CLOSE (`fresh`), the check of its open hand or its
+    first touch. Every stage goes through the same touch (`probe.touch`: one cast, one
+    IK, one link check), so a program stepping trials at every stage holds them once.
 
     The controller reads the contacts where they are, as the loop carries them: the
     displacement's arithmetic then sits beside the probe's in one program, as it did
@@ -254,10 +263,17 @@ def step(model: Model, params: ControllerParams, inputs: TrialInputs, s: Trial) 
     (TIMEOUT_EQUILIBRIUM) from its contact history.
     """
     command = _command(model, params, inputs, s)
-    touch, sensed = _probe(
-        model, params, _pose(inputs), s.at, command.dx, command.move, command.probe_key
-    )
-    return _advance(params, s, command, touch, sensed)
+    pose = _pose(inputs)
+    if model.sensing == "physics":
+        touch = physics.probe(model, params, pose, s.at, command.dx, command.move, command.probe_key)
+        return _advance(params, s, command, touch, touch.at.n)
+    touch, clear = probe.touch(model, params, pose, s.at, command.dx, command.move, s.stage)
+    # The first touch's noise is drawn as a probe's: `command` split the trial's key.
+    sensed = sensing.sense(command.probe_key, touch.at.n, params)
+    opened = s._replace(stage=jnp.int32(probe.CLOSE), clear=clear)
+    closed = _started(model, params, command.key, touch, sensed, s.clear)
+    searched = _advance(params, s, command, touch, sensed)
+    return _pick(s.stage == probe.OPEN, opened, _pick(s.stage == probe.CLOSE, closed, searched))
 
 
 class _Command(NamedTuple):
@@ -303,6 +319,8 @@ def _advance(params: ControllerParams, s: Trial, command: _Command, touch, sense
         outcome=outcome.astype(jnp.int32),
         key=command.key,
         history=s.history.at[s.probes % HISTORY].set(touch.at.x),
+        stage=s.stage,
+        clear=s.clear,
     )
     # A state that went non-finite is kept as it was before, marked, and never a success.
     return jax.lax.cond(
@@ -361,7 +379,7 @@ def simulate(model: Model, params: ControllerParams, inputs: TrialInputs) -> Res
     if model.sensing == "physics":  # written over a batch (`_batch_physics`): a batch of one
         one = _batch_physics(model, params, jax.tree.map(lambda x: x[None], inputs))
         return jax.tree.map(lambda x: x[0], one)
-    s = init(model, params, inputs)
+    s = fresh(model, params, inputs)  # its first steps: the open hand, the first touch
     s = jax.lax.while_loop(running, lambda s: step(model, params, inputs, s), s)
     return finish(model, params, inputs, s)
 
@@ -527,9 +545,13 @@ def trace(model: Model, params: ControllerParams, inputs: TrialInputs, probes: i
         s = jax.lax.cond(running(s), lambda: step(model, params, inputs, s), lambda: s)
         return s, snap(s)
 
-    s0 = init(model, params, inputs)
-    s, rec = jax.lax.scan(body, s0, None, length=probes)
-    rec = [jnp.concatenate([a[None], b]) for a, b in zip(snap(s0), rec, strict=True)]
+    if model.sensing == "physics":
+        s0 = init(model, params, inputs)
+        s, rec = jax.lax.scan(body, s0, None, length=probes)
+        rec = [jnp.concatenate([a[None], b]) for a, b in zip(snap(s0), rec, strict=True)]
+    else:  # from `fresh`, one step site: the record from the second step (the first touch) on
+        s, rec = jax.lax.scan(body, fresh(model, params, inputs), None, length=probes + 2)
+        rec = [a[1:] for a in rec]
     return finish(model, params, inputs, s), Record(*rec)
 
 

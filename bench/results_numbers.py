@@ -5,7 +5,8 @@ sweeps/paper.toml --out RUN` and prints, in the README's order: success per expe
 and controller with Fisher's p; the findings against the study; the concave cube's
 paired outcomes; convex-only success by step size at ×0.5 and ×1.5 and its failures at
 ×0.5; the random pose on the capped cylinder, paired; the capped cylinder's running time
-and its failures at 15°; the timed-out trials' `spread_steps`.
+and its failures at 15°; the timed-out trials' `spread_steps`; the random-pose concave
+cube's equilibria under each settling rule.
 
 Usage: python bench/results_numbers.py RUN
 """
@@ -97,6 +98,14 @@ def main(run: Path) -> None:
     ]:
         print(f"{name}: {share:.1%}")
     print(f"beyond 2: {int((out > 2).sum())}")
+
+    print("== random pose, concave cube: equilibria among the failures, by the rule")
+    pose = trials[(trials["experiment"] == "random_pose") & (trials["object"] == "concave_cube")]
+    failed = pose[pose["outcome"] != "done"]
+    timed_out = failed["outcome"].str.startswith("timeout")
+    for steps in (0.5, 1.0, 1.5, 2.0):
+        share = (timed_out & (failed["spread_steps"] <= steps)).mean()
+        print(f"settled within {steps:g} steps: {share:.0%} of {len(failed)}")
 
 
 if __name__ == "__main__":

@@ -6,7 +6,9 @@ trials as one batch and on a lane pool; (4) hgjax on the GPU when there is one, 
 pool with each cast (brute force and through the clusters, side by side: the model's
 `clustered`) and as one batch. The trials are the study's concave-cube experiment (or a
 fixed, evenly spread subset of it); the CPU references run a fixed subset of those
-trials, since their cost per trial does not depend on how many run. Every path reports
+trials, since their cost per trial does not depend on how many run, and hgjax on the
+CPU runs that subset and, on its lane pool, every trial too (a pool's cost per trial
+does depend on how many: `cpu_rows`). Every path reports
 trials/s and probes/s with compile time apart, peak memory, its ratio to the serial
 reference, and how many of the shared trials end with the same outcome.
 """
@@ -213,20 +215,31 @@ def reference_rows(rows: pd.DataFrame, cores: int) -> list[Row]:
     return out
 
 
-def cpu_rows(rows: pd.DataFrame) -> list[Row]:
+def cpu_rows(rows: pd.DataFrame, every: pd.DataFrame | None = None) -> list[Row]:
     """hgjax on the CPU's devices (one per core in `hgjax bench`, `cores.every_core`),
-    as one batch and on a lane pool, with the CPU's cast."""
+    as one batch and on a lane pool, with the CPU's cast, on the references' trials
+    `rows`; and the lane pool on `every` trial (the GPU's), where there are more.
+
+    A lane pool's cost per trial depends on how many trials it runs, the references'
+    does not: on the references' few trials the pool's last ones (the slowest, up to
+    three times the mean probes) run on lanes mostly idle, which a run's chunks of
+    thousands do not pay. The pool on every trial is what a run gets per trial."""
     cpus = jax.devices("cpu")
     cast = CAST_NAMES[program.clustered("cpu")]
     lanes = pool_lanes(cpus, len(rows))
     on = f"{len(cpus)} devices" if len(cpus) > 1 else "1 device"
-    return [
+    out = [
         Row(name, "cpu", *run_hgjax(rows, cpus, lanes=width), cast=cast)
         for name, width in (
             (f"hgjax, CPU ({on}), one batch", None),
             (f"hgjax, CPU ({on}), {lanes}-lane pool", lanes),
         )
     ]
+    if every is not None and len(every) > len(rows):
+        wide = pool_lanes(cpus, len(every))
+        name = f"hgjax, CPU ({on}), {wide}-lane pool, all trials"
+        out.append(Row(name, "cpu", *run_hgjax(every, cpus, lanes=wide), cast=cast))
+    return out
 
 
 def gpu_rows(rows: pd.DataFrame, gpu) -> list[Row]:
@@ -308,7 +321,7 @@ def main(args) -> int:
         f"bench: {EXPERIMENT}, {len(rows)} trials (CPU references: {len(ref_rows)}), {cores} cores"
     )
     gpus = [d for d in jax.devices() if d.platform == "gpu"]
-    results = reference_rows(ref_rows, cores) + cpu_rows(ref_rows)
+    results = reference_rows(ref_rows, cores) + cpu_rows(ref_rows, rows)
     results += gpu_rows(rows, gpus[0]) if gpus else []
     compare(results)
     print_table(results)

@@ -35,6 +35,28 @@ def test_the_bench_runs_every_cpu_path_on_the_same_trials(tmp_path, capsys):
     assert all(name in printed for name in names)
 
 
+def test_the_cpu_pool_also_runs_every_trial_where_the_references_run_a_subset(monkeypatch):
+    """Beside the references' subset, the CPU lane pool runs every trial of the bench (as
+    a run's chunks of thousands do), at the width the runner's policy gives that many;
+    with no more trials than the subset, no such row."""
+    calls = []
+
+    def run(rows, devices, lanes=None, **_):
+        calls.append((len(rows), lanes))
+        table = pd.DataFrame({"outcome": "done", "n_probes": 1}, index=rows["trial_id"])
+        return table, 1.0, 1.0, 1.0
+
+    monkeypatch.setattr(bench, "run_hgjax", run)
+    rows = pd.DataFrame({"trial_id": np.arange(600)})
+    cpus = jax.devices("cpu")
+    names = [r.path for r in bench.cpu_rows(rows[:20], rows)]
+    wide = bench.pool_lanes(cpus, 600)
+    assert names[2] == f"hgjax, CPU (1 device), {wide}-lane pool, all trials"
+    assert calls == [(20, None), (20, bench.pool_lanes(cpus, 20)), (600, wide)]
+    calls.clear()
+    assert len(bench.cpu_rows(rows[:20], rows[:20])) == 2 and len(calls) == 2
+
+
 def _row(path, outcomes, wall_s, platform=None):
     table = pd.DataFrame({"outcome": outcomes, "n_probes": 10}, index=range(len(outcomes)))
     return bench.Row(path, platform, table, wall_s, None if platform is None else 1.0, 1.0)

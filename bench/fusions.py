@@ -27,12 +27,11 @@ def main() -> None:
     os.environ.setdefault("JAX_NUM_CPU_DEVICES", "1")
     with tempfile.TemporaryDirectory(prefix="hgjax-fusions-") as tmp:
         os.environ["HGJAX_CACHE"] = tmp
+        import jax
         import jax.numpy as jnp
 
         from hgjax.host import checks, columns, program, runner
         from hgjax.host.sweep import load_sweep
-
-        import jax
 
         sweep = load_sweep(args.sweep)
         trials = checks.trials_of(sweep)

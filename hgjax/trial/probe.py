@@ -119,9 +119,10 @@ def touch(model: Model, params: ControllerParams, pose: Pose, at: Contact, dx, m
     OPEN casts the open hand's links (`links_clear` of `open_points`); its touch is no
     touch (`ok` false everywhere). CLOSE is `first_touch`'s touch; SEARCH is `probe`'s
     probe of the fingers in `move` by dx (k, 3) from their contacts `at`. Every stage
-    casts its rays through one cast, reaches through one IK loop (CLOSE's waypoints, one
-    target otherwise) and checks its links through one more cast, so that a program
-    stepping trials at every stage at once (`rollout.step`) holds each of them once.
+    casts its rays through one cast, reaches through one approach loop (CLOSE's
+    waypoints; no trip at the other stages) and one IK, and checks its links through one
+    more cast, so that a program stepping trials at every stage at once (`rollout.step`)
+    holds each of them once.
     """
     dtype = at.x.dtype
     k = at.x.shape[0]
@@ -153,9 +154,7 @@ def touch(model: Model, params: ControllerParams, pose: Pose, at: Contact, dx, m
     # it, then settles the tip without that hold; a probe reaches its touch at once.
     frac = jnp.arange(1, APPROACH_STAGES + 1, dtype=dtype) / APPROACH_STAGES
     waypoints = start + frac[:, None, None] * (closed_x - start)
-    target = jnp.where(
-        closing, closed_x, jnp.where(search & touched[:, None], found.x, at.x)
-    )
+    target = jnp.where(closing, closed_x, jnp.where(touched[:, None], found.x, at.x))
     q0 = jnp.asarray(open_pose(), dtype)
     keep, reach = _reach(
         model.hand,
@@ -166,7 +165,9 @@ def touch(model: Model, params: ControllerParams, pose: Pose, at: Contact, dx, m
     )
     ok, q_new = _accept(model, params, pose, keep, reach, touched)
     first = Touch(
-        ok=ok, at=Contact(q_new, closed_x, blocked.normal), path=blocked.dist,
+        ok=ok,
+        at=Contact(q_new, closed_x, blocked.normal),
+        path=blocked.dist,
         reach_failed=touched & ~ok,
     )
     probed = Touch(

@@ -265,7 +265,9 @@ def step(model: Model, params: ControllerParams, inputs: TrialInputs, s: Trial) 
     command = _command(model, params, inputs, s)
     pose = _pose(inputs)
     if model.sensing == "physics":
-        touch = physics.probe(model, params, pose, s.at, command.dx, command.move, command.probe_key)
+        touch = physics.probe(
+            model, params, pose, s.at, command.dx, command.move, command.probe_key
+        )
         return _advance(params, s, command, touch, touch.at.n)
     touch, clear = probe.touch(model, params, pose, s.at, command.dx, command.move, s.stage)
     # The first touch's noise is drawn as a probe's: `command` split the trial's key.

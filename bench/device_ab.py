@@ -1,0 +1,105 @@
+"""The bench's lane pool and one batch on this machine's first device, this tree against
+another, side by side (e.g. on a GPU machine, where the bench's CPU references would
+only cost device time).
+
+Each measurement is a fresh process importing hgjax from its tree (prepended to
+`PYTHONPATH`, so wheels installed beside it stay importable), with an empty persistent
+cache, on `jax.devices()[0]`: the study's concave-cube trials (`hgjax.bench`) on the lane
+pool the bench gives them, with each cast, then as one batch, each compiled, warmed and
+timed (`bench.run_hgjax`). The trees take turns `--repeat` times; the medians' ratios
+and whether both trees ended every trial alike are printed last.
+
+Usage: python bench/device_ab.py OTHER_TREE [--trials 2800] [--repeat 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parents[1]
+
+
+def measure(trials: int) -> dict:
+    import jax
+
+    from hgjax import bench
+
+    rows = bench.concave_cube_trials(trials)
+    device = jax.devices()[0]
+    lanes = bench.pool_lanes([device], len(rows))
+    out = {}
+    for name, kw in (
+        (f"{lanes}-lane pool, clustered cast", {"lanes": lanes, "clusters": True}),
+        (f"{lanes}-lane pool, brute-force cast", {"lanes": lanes, "clusters": False}),
+        ("one batch", {}),
+    ):
+        table, wall, compile_s, _ = bench.run_hgjax(rows, [device], **kw)
+        out[name] = {
+            "trials_per_s": len(rows) / wall,
+            "compile_s": compile_s,
+            "outcomes": table["outcome"].tolist(),
+        }
+    return {"device": device.device_kind, "paths": out}
+
+
+def run(tree: Path, trials: int) -> dict:
+    with tempfile.TemporaryDirectory(prefix="hgjax-ab-") as cache:
+        path = os.pathsep.join(p for p in (str(tree), os.environ.get("PYTHONPATH")) if p)
+        env = dict(os.environ, PYTHONPATH=path, HGJAX_CACHE=cache)
+        cmd = [sys.executable, __file__, "--measure", "--trials", str(trials), str(tree)]
+        done = subprocess.run(cmd, env=env, cwd=tree, capture_output=True, text=True)
+    if done.returncode != 0:
+        sys.exit(f"device_ab: the measurement in {tree} failed:\n{done.stderr[-3000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("other", type=Path)
+    ap.add_argument("--trials", type=int, default=2800)
+    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--measure", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.measure:
+        print(json.dumps(measure(args.trials)))
+        return
+    trees = {"this tree": HERE, str(args.other): args.other.resolve()}
+    got: dict[str, list[dict]] = {name: [] for name in trees}
+    for _ in range(args.repeat):
+        for name, tree in trees.items():
+            r = run(tree, args.trials)
+            got[name].append(r)
+            rates = ", ".join(
+                f"{p} {v['trials_per_s']:.0f}/s (compile {v['compile_s']:.1f} s)"
+                for p, v in r["paths"].items()
+            )
+            print(f"{name} on {r['device']}: {rates}", flush=True)
+    print()
+    (this, other) = trees
+    for path in got[this][0]["paths"]:
+        med = {
+            n: {
+                k: statistics.median(r["paths"][path][k] for r in got[n])
+                for k in ("trials_per_s", "compile_s")
+            }
+            for n in trees
+        }
+        same = got[this][0]["paths"][path]["outcomes"] == got[other][0]["paths"][path]["outcomes"]
+        a, b = med[this], med[other]
+        ratio = a["trials_per_s"] / b["trials_per_s"]
+        print(
+            f"{path:<36} trials/s {a['trials_per_s']:8.0f} / {b['trials_per_s']:8.0f}"
+            f" ({ratio:.2f}x)  compile {a['compile_s']:5.1f} / {b['compile_s']:5.1f} s"
+            f"  outcomes alike: {same}"
+        )
+
+
+if __name__ == "__main__":
+    main()

@@ -67,6 +67,18 @@ def test_a_killed_caller_leaves_no_server_importing(tmp_path):
     assert not left, "the forkserver outlived its caller"
 
 
+def test_a_server_whose_caller_is_already_gone_exits_on_its_first_import():
+    """A caller killed while its server's interpreter still starts: the server's parent
+    is another process by the time `orphan_exit` is imported, which the caller's pid in
+    the environment tells it; it exits at once rather than after its imports."""
+    env = {**os.environ, "HGJAX_CALLER_PID": str(os.getppid() + 10**6)}  # not its parent
+    env["PYTHONPATH"] = str(Path(__file__).resolve().parent.parent)
+    script = "import hgjax.host.orphan_exit, time; time.sleep(60)"
+    start = time.time()
+    done = subprocess.run([sys.executable, "-c", script], env=env, timeout=60)
+    assert done.returncode == 1 and time.time() - start < 30
+
+
 def _forkservers(pid: int) -> list[int]:
     """The living forkserver processes `pid` started."""
     found = []

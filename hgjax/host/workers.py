@@ -45,7 +45,10 @@ class Workers:
     def __init__(self, modules: list[str], processes: int | None = None):
         self.processes = processes or os.cpu_count() or 1
         context = multiprocessing.get_context("forkserver")
-        # The server exits with its caller even while it imports (`orphan_exit`).
+        # The server exits with its caller even while it imports (`orphan_exit`, which
+        # this process must not import: it arms a timer); it learns the caller's pid
+        # from the environment it inherits.
+        os.environ["HGJAX_CALLER_PID"] = str(os.getpid())  # orphan_exit.CALLER
         context.set_forkserver_preload(["hgjax.host.orphan_exit", *modules])
         self._pool = ProcessPoolExecutor(self.processes, mp_context=context, initializer=_start)
         # The server now, in a thread: starting the workers waits for its imports.

@@ -97,9 +97,12 @@ def run_fresh(tree: Path, sweep: str) -> dict:
 
 def measure_fresh(tree: Path, script: str, args: list[str]) -> dict:
     """`script --measure ARGS` in a fresh process importing hgjax from `tree`, with an
-    empty persistent cache: the JSON of its last line."""
+    empty persistent cache: the JSON of its last line. `tree` goes before any
+    `PYTHONPATH` already set, so that wheels installed there (a GPU machine's,
+    `gpu_setup.sh`) stay importable."""
     with tempfile.TemporaryDirectory(prefix="hgjax-measure-cache-") as cache:
-        env = dict(os.environ, PYTHONPATH=str(tree), HGJAX_CACHE=cache)
+        path = os.pathsep.join(p for p in (str(tree), os.environ.get("PYTHONPATH")) if p)
+        env = dict(os.environ, PYTHONPATH=path, HGJAX_CACHE=cache)
         env.pop("JAX_COMPILATION_CACHE_DIR", None)
         out = subprocess.run(
             [sys.executable, script, "--measure", *args],

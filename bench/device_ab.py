@@ -2,12 +2,12 @@
 another, side by side (e.g. on a GPU machine, where the bench's CPU references would
 only cost device time).
 
-Each measurement is a fresh process importing hgjax from its tree (prepended to
-`PYTHONPATH`, so wheels installed beside it stay importable), with an empty persistent
-cache, on `jax.devices()[0]`: the study's concave-cube trials (`hgjax.bench`) on the lane
-pool the bench gives them, with each cast, then as one batch, each compiled, warmed and
-timed (`bench.run_hgjax`). The trees take turns `--repeat` times; the medians' ratios
-and whether both trees ended every trial alike are printed last.
+Each measurement is a fresh process importing hgjax from its tree, with an empty
+persistent cache (`compile_time.measure_fresh`), on `jax.devices()[0]`: the study's
+concave-cube trials (`hgjax.bench`) on the lane pool the bench gives them, with each
+cast, then as one batch, each compiled, warmed and timed (`bench.run_hgjax`). The trees
+take turns `--repeat` times; the medians' ratios and whether both trees ended every
+trial alike are printed last.
 
 Usage: python bench/device_ab.py OTHER_TREE [--trials 2800] [--repeat 2]
 """
@@ -16,14 +16,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import compile_time  # noqa: E402
+
+HERE = compile_time.ROOT
 
 
 def measure(trials: int) -> dict:
@@ -49,17 +49,6 @@ def measure(trials: int) -> dict:
     return {"device": device.device_kind, "paths": out}
 
 
-def run(tree: Path, trials: int) -> dict:
-    with tempfile.TemporaryDirectory(prefix="hgjax-ab-") as cache:
-        path = os.pathsep.join(p for p in (str(tree), os.environ.get("PYTHONPATH")) if p)
-        env = dict(os.environ, PYTHONPATH=path, HGJAX_CACHE=cache)
-        cmd = [sys.executable, __file__, "--measure", "--trials", str(trials), str(tree)]
-        done = subprocess.run(cmd, env=env, cwd=tree, capture_output=True, text=True)
-    if done.returncode != 0:
-        sys.exit(f"device_ab: the measurement in {tree} failed:\n{done.stderr[-3000:]}")
-    return json.loads(done.stdout.strip().splitlines()[-1])
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("other", type=Path)
@@ -74,7 +63,9 @@ def main() -> None:
     got: dict[str, list[dict]] = {name: [] for name in trees}
     for _ in range(args.repeat):
         for name, tree in trees.items():
-            r = run(tree, args.trials)
+            r = compile_time.measure_fresh(
+                tree, __file__, ["--trials", str(args.trials), str(tree)]
+            )
             got[name].append(r)
             rates = ", ".join(
                 f"{p} {v['trials_per_s']:.0f}/s (compile {v['compile_s']:.1f} s)"

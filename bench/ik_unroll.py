@@ -1,9 +1,10 @@
 """The lane pool's speed and compile against IK's unroll (`kinematics.IK_UNROLL`).
 
-For each unroll (an integer, or `all`) a fresh process sets `kinematics.IK_UNROLL`,
-compiles the bench's CPU lane pool (`hgjax.bench.run_hgjax`, the study's concave-cube
-trials, the devices and width `hgjax bench` would use) and times it, compile excluded;
-the values take turns `--repeat` times, and the medians are printed last.
+For each unroll (an integer, or `all`) a fresh process (`compile_time.measure_fresh`,
+an empty cache) sets `kinematics.IK_UNROLL`, compiles the bench's CPU lane pool
+(`hgjax.bench.run_hgjax`, the study's concave-cube trials, the devices and width
+`hgjax bench` would use) and times it, compile excluded; the values take turns
+`--repeat` times, and the medians are printed last.
 
 Usage: python bench/ik_unroll.py [--trials 1024] [--repeat 3] UNROLL [UNROLL ...]
   e.g. python bench/ik_unroll.py 1 3
@@ -14,8 +15,13 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import subprocess
 import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import compile_time  # noqa: E402
+
+ROOT = compile_time.ROOT
 
 
 def measure(unroll: str, trials: int) -> dict:
@@ -49,9 +55,7 @@ def main() -> None:
     got: dict[str, list[dict]] = {u: [] for u in args.unroll}
     for _ in range(args.repeat):
         for u in args.unroll:
-            cmd = [sys.executable, __file__, "--measure", "--trials", str(args.trials), u]
-            done = subprocess.run(cmd, capture_output=True, text=True, check=True)
-            r = json.loads(done.stdout.strip().splitlines()[-1])
+            r = compile_time.measure_fresh(ROOT, __file__, ["--trials", str(args.trials), u])
             got[u].append(r)
             print(f"unroll {u}: {r['trials_per_s']:.1f} trials/s, compile {r['compile_s']:.1f} s")
     print()

@@ -220,10 +220,11 @@ def cpu_rows(rows: pd.DataFrame, every: pd.DataFrame | None = None) -> list[Row]
     as one batch and on a lane pool, with the CPU's cast, on the references' trials
     `rows`; and the lane pool on `every` trial (the GPU's), where there are more.
 
-    A lane pool's cost per trial depends on how many trials it runs, the references'
-    does not: on the references' few trials the pool's last ones (the slowest, up to
-    three times the mean probes) run on lanes mostly idle, which a run's chunks of
-    thousands do not pay. The pool on every trial is what a run gets per trial."""
+    A lane pool's cost per trial may depend on how many trials it runs, the references'
+    does not: on few trials its last ones (the slowest, up to three times the mean
+    probes) run on lanes mostly idle, which a run's chunks of thousands do not pay. The
+    pool on every trial is what a run gets per trial (on the 2-core CPU, PERFORMANCE.md
+    v21, no more than on the subset)."""
     cpus = jax.devices("cpu")
     cast = CAST_NAMES[program.clustered("cpu")]
     lanes = pool_lanes(cpus, len(rows))

@@ -30,6 +30,8 @@ CAMERAS = (
 """MuJoCo's free camera, a little above the object: in front and to the left finger's side
 (−x), then to the right finger's (+x), each seeing that fingertip's contact."""
 BACKGROUND = 255
+SHADOW_MAP = 1024
+"""Pixels a side of the light's shadow map (MuJoCo's default 4,096)."""
 OBJECT_RGBA = (0.35, 0.55, 0.85, 1.0)
 _NORMAL_MM = 25.0
 MARK_RGBA = (0.84, 0.37, 0.0, 1.0)  # vermillion, as the figure's final contacts
@@ -73,7 +75,10 @@ def render_grasp(
 ) -> tuple[list[np.ndarray], str | None]:
     """The hand at joint angles q holding the object at its pose (quat wxyz, pos), the
     final contacts (k, 3) and their outward normals marked, from each of `cameras`:
-    (H, W, 3) uint8 images on white, and None; or no image and the one-line reason."""
+    (H, W, 3) uint8 images on white, and None; or no image and the one-line reason.
+
+    One render a view: its colour and depth buffers are read together, and the pixels
+    the depth buffer holds at the far plane (nothing drawn) are made white."""
     try:
         import mujoco
     except ImportError as err:  # a broken install, or MUJOCO_GL set to a bad value
@@ -84,31 +89,39 @@ def render_grasp(
     d.qpos[:] = q
     d.mocap_pos[0], d.mocap_quat[0] = pos, quat
     mujoco.mj_kinematics(m, d)
-    far = m.vis.map.zfar * m.stat.extent  # m: MuJoCo's far clipping plane
     height, width = size
     m.vis.global_.offwidth, m.vis.global_.offheight = max(width, 640), max(height, 480)
     try:
-        renderer = mujoco.Renderer(m, height, width)
+        gl = mujoco.GLContext(m.vis.global_.offwidth, m.vis.global_.offheight)
+        gl.make_current()
     except Exception as err:  # each backend fails its own way (ImportError, RuntimeError...)
         return [], f"MuJoCo's {backend} renderer is unavailable ({_why(err)}){_hint(backend)}"
-    images = []
+    images, context = [], None
     try:
+        context = mujoco.MjrContext(m, mujoco.mjtFontScale.mjFONTSCALE_150)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, context)
+        # Reversed depth: the far plane, where nothing was drawn, reads exactly 0.
+        context.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+        scn, option = mujoco.MjvScene(m, maxgeom=1000), mujoco.MjvOption()
+        rect = mujoco.MjrRect(0, 0, width, height)
+        rgb = np.empty((height, width, 3), np.uint8)
+        depth = np.empty((height, width), np.float32)
         for view in cameras:
             camera = mujoco.MjvCamera()
             camera.lookat[:] = view["lookat"]
             camera.distance, camera.azimuth = view["distance"], view["azimuth"]
             camera.elevation = view["elevation"]
-            renderer.disable_depth_rendering()
-            renderer.update_scene(d, camera)
-            _mark(renderer.scene, contacts, normals)
-            rgb = renderer.render().copy()
-            renderer.enable_depth_rendering()
-            renderer.update_scene(d, camera)
-            depth = renderer.render()
-            rgb[depth >= 0.99 * far] = BACKGROUND  # at the far plane: nothing drawn there
-            images.append(rgb)
-    finally:
-        renderer.close()
+            mujoco.mjv_updateScene(m, d, option, None, camera, mujoco.mjtCatBit.mjCAT_ALL, scn)
+            _mark(scn, contacts, normals)
+            mujoco.mjr_render(rect, scn, context)
+            mujoco.mjr_readPixels(rgb, depth, rect, context)
+            image = np.flipud(rgb).copy()  # OpenGL's rows run bottom to top
+            image[np.flipud(depth) <= 0] = BACKGROUND
+            images.append(image)
+    finally:  # the context's GL objects first, while its GL context is current
+        if context is not None:
+            context.free()
+        gl.free()
     return images, None
 
 
@@ -125,6 +138,11 @@ def _render_model(model):
     m.geom_matid[obj] = -1
     m.vis.headlight.ambient[:] = 0.35
     m.vis.headlight.diffuse[:] = 0.55
+    # The figure shows a view at about half its pixels, through an antialiasing filter:
+    # that smooths its edges, so the render takes no multisampling, and its light's
+    # shadow map need not be finer than the view.
+    m.vis.quality.offsamples = 0
+    m.vis.quality.shadowsize = SHADOW_MAP
     return m
 
 

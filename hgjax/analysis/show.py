@@ -271,7 +271,7 @@ def _rendered(fig, cell, views, note) -> None:
     titles = ["the final grasp (MuJoCo), left finger's side", "right finger's side"]
     for i, image in enumerate(views):
         ax = fig.add_subplot(sub[i])
-        ax.imshow(image, interpolation="lanczos")
+        ax.imshow(image, interpolation="antialiased")
         ax.set_axis_off()
         ax.set_title(titles[min(i, 1)], fontsize=10.5 if i == 0 else 9.5, pad=3)
 

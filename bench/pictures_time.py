@@ -98,7 +98,8 @@ def main() -> None:
                 run = copy_inputs(args.run, Path(tmp) / f"run-{names[rev]}-{i}")
                 r = time_pictures(trees[rev], run, args.serial, cache)
                 got[rev].append(r)
-                split = "".join(f", {k} {r[k]:.2f} s" for k in ("cpu", "replay", "figures") if k in r)
+                keys = [k for k in ("cpu", "replay", "figures") if k in r]
+                split = "".join(f", {k} {r[k]:.2f} s" for k in keys)
                 print(f"{rev} ({names[rev]}) run {i + 1}: {r['n']} pictures, {r['wall']:.2f} s wall"
                       f"{split}", flush=True)  # fmt: skip
     print()

@@ -295,6 +295,7 @@ class Residuals:
             ax.set_yscale("log")
             ax.set_xlim(-0.5, max(len(r.x) - 1, 1) + 0.5)
             ax.yaxis.set_major_locator(LogLocator(numticks=6))
+            ax.yaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0), numticks=12))
             ax.yaxis.set_major_formatter(FuncFormatter(floor_labels(floor)))
             ax.set_ylabel(f"{label}\ndone below {tau:g}{unit}", fontsize=9)
             ax.grid(True, alpha=0.25)

@@ -2,6 +2,7 @@
 # Every GPU figure hgjax reports, in one device call (about 6 minutes on one H100):
 #   1. the whole study cold (an empty compile cache) and warm (the cache of the cold run),
 #      without the typical trials' pictures (--no-pictures), and a check that both tables agree;
+#      then cold again as a user runs it by default, with the pictures;
 #   2. the bench on the study's concave-cube experiment (2,800 trials; CPU references on
 #      a 200-trial subset), with its lane-pool cast A/B and --scaling.
 # Run from the repository root with wheels for what the GPU image lacks in .whl/
@@ -18,6 +19,13 @@ for run in cold warm; do
     2>&1 | tee "$OUT/study-$run.txt"
   echo "wall, process start to exit: $(wall $start) s" | tee -a "$OUT/study-$run.txt"
 done
+echo "== study, cold compile cache, with the typical trials' pictures (the default)"
+rm -rf "$HGJAX_CACHE"
+start=$(date +%s.%N)
+hgjax run sweeps/paper.toml --out /tmp/paper-pictures --no-progress ${PROFILE:-} \
+  2>&1 | tee "$OUT/study-pictures.txt"
+echo "wall, process start to exit: $(wall $start) s" | tee -a "$OUT/study-pictures.txt"
+cp /tmp/paper-pictures/trials/index.json "$OUT/pictures-index.json" 2>/dev/null
 cp /tmp/paper-cold/report.md "$OUT/report.md"
 cp /tmp/paper-cold/run.json "$OUT/run-cold.json"
 cmp /tmp/paper-cold/trials.parquet /tmp/paper-warm/trials.parquet && echo "cold and warm tables identical"
@@ -27,5 +35,5 @@ hgjax bench --trials 2800 --scaling --json "$OUT/bench.json" 2>&1 | tee "$OUT/be
 
 echo "== summary"
 cat "$OUT/gpu.txt"
-grep -h -E "trials in|wall," "$OUT/study-cold.txt" "$OUT/study-warm.txt"
+grep -h -E "trials in|wall," "$OUT/study-cold.txt" "$OUT/study-warm.txt" "$OUT/study-pictures.txt"
 grep -h -E "×" "$OUT/bench.txt" | tail -12

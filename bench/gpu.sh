@@ -25,7 +25,7 @@ start=$(date +%s.%N)
 hgjax run sweeps/paper.toml --out /tmp/paper-pictures --no-progress ${PROFILE:-} \
   2>&1 | tee "$OUT/study-pictures.txt"
 echo "wall, process start to exit: $(wall $start) s" | tee -a "$OUT/study-pictures.txt"
-cp /tmp/paper-pictures/trials/index.json "$OUT/pictures-index.json" 2>/dev/null
+cp /tmp/paper-pictures/trials/pictures.json "$OUT/pictures.json" 2>/dev/null
 cp /tmp/paper-cold/report.md "$OUT/report.md"
 cp /tmp/paper-cold/run.json "$OUT/run-cold.json"
 cmp /tmp/paper-cold/trials.parquet /tmp/paper-warm/trials.parquet && echo "cold and warm tables identical"

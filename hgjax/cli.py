@@ -128,6 +128,7 @@ def cmd_run(args) -> int:
         choose_gl()
     from hgjax.host.workers import picture_workers
 
+    replays = []  # the replays' programs, compiled beside the trials for the pictures
     t_start = time.perf_counter()
     # First: the workers' imports run beside ours, the compile and the trials.
     with (picture_workers() if pictures else None) or contextlib.nullcontext() as workers:
@@ -143,9 +144,10 @@ def cmd_run(args) -> int:
             process=process,
             report=reports and not pictures,
             started=started,
+            beside=_prepare_replays(sweep, replays) if pictures else None,
         )
         if pictures:  # the typical trials' pictures first: the report links them
-            _pictures_and_report(out, sweep, workers, t_start)
+            _pictures_and_report(out, sweep, workers, t_start, replays[0] if replays else None)
     if process[0] == 0:
         report = "" if args.no_report else f" and {out / 'report.md'}"
         print(f"wrote {out / 'trials.parquet'}{report}")
@@ -154,17 +156,30 @@ def cmd_run(args) -> int:
     return 0
 
 
-def _pictures_and_report(out: Path, sweep, workers, t_start: float) -> None:
-    """The typical trials' pictures (`seeing.write_typical`), then the report, its
-    figures drawn in `workers` too where given; timed. Pictures that cannot be drawn
-    (one line says why) leave the report without them."""
+def _prepare_replays(sweep, into: list):
+    """What `run_sweep` calls as its first trials start: `seeing.prepare`, its thread
+    kept in `into`."""
+
+    def beside(trials):
+        from hgjax.seeing import prepare
+
+        into.append(prepare(sweep, trials))
+
+    return beside
+
+
+def _pictures_and_report(out: Path, sweep, workers, t_start: float, prepared=None) -> None:
+    """The typical trials' pictures (`seeing.write_typical`, its replays' programs
+    compiled in `prepared` where given), then the report, its figures drawn in `workers`
+    too where given; timed. Pictures that cannot be drawn (one line says why) leave the
+    report without them."""
     from hgjax.analysis.report import write_report
     from hgjax.seeing import write_typical
 
     t_pictures = time.perf_counter()
     try:
         with profile.part("pictures"):
-            drawn = write_typical(out, workers, sweep)
+            drawn = write_typical(out, workers, sweep, prepared)
     except UserError as err:
         print(f"pictures: none drawn ({err})", file=sys.stderr)
         drawn = []

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import threading
 from functools import partial
 from pathlib import Path
 
@@ -52,31 +53,93 @@ def _simulate(run: Run, ids: list[int], params) -> dict[int, Replay]:
     """The trials `ids` simulated again, each with its record (`rollout.trace`)."""
     import jax
 
-    from hgjax.host import columns, program, runner
-    from hgjax.trial import rollout
+    from hgjax.host import columns
 
-    program.enable_compilation_cache()
     trials = run.trials
-    keys = columns.object_keys(trials)
-    names = columns.controller_names(trials)
-    model = program.make_model(
-        jax.local_devices(),
-        [build_scene(spec, scale) for spec, scale in keys],
-        controllers=runner.laws_of(run.sweep, names),
-    )
-    traces = {}
+    model, keys, names = _model(run.sweep, trials)
     out = {}
     for tid in ids:
         row = trials.loc[tid]
         p = params[row["experiment"]]
-        probes = rollout.max_probes(p)  # the parameters are data: one program per length
-        if probes not in traces:
-            traces[probes] = jax.jit(partial(rollout.trace, probes=probes))
         inputs = columns.trial_inputs(trials.loc[[tid]], 1, keys, controllers=names)
-        res, rec = traces[probes](model, p, jax.tree.map(lambda a: a[0], inputs))
+        res, rec = _trace(_probes(p))(model, p, jax.tree.map(lambda a: a[0], inputs))
         label = Outcome(int(res.outcome)).label
         out[tid] = records.from_rows(row, columns.record_rows(tid, rec), label, False, p)
     return out
+
+
+_TRACES: dict = {}
+_MODELS: dict = {}
+_LOCK = threading.Lock()
+
+
+def _trace(probes: int):
+    """The jitted `rollout.trace` of records `probes` long, one per length for the
+    process (`prepare`'s compile is the replays'): the parameters are data."""
+    import jax
+
+    from hgjax.trial import rollout
+
+    with _LOCK:
+        if probes not in _TRACES:
+            _TRACES[probes] = jax.jit(partial(rollout.trace, probes=probes))
+        return _TRACES[probes]
+
+
+def _probes(params) -> int:
+    from hgjax.trial import rollout
+
+    return rollout.max_probes(params)  # one record length, one program
+
+
+def _model(sweep, trials):
+    """(model, object keys, controller names) of a run's replays: every object of
+    `trials` in their order and their controllers, on the run's devices; one per process
+    for the same objects and controllers."""
+    import jax
+
+    from hgjax.host import columns, program, runner
+
+    keys, names = columns.object_keys(trials), columns.controller_names(trials)
+    with _LOCK:
+        key = (tuple(keys), tuple(names), sweep.path)
+        if key not in _MODELS:
+            program.enable_compilation_cache()
+            scenes = [build_scene(spec, scale) for spec, scale in keys]
+            laws = runner.laws_of(sweep, names)
+            _MODELS[key] = program.make_model(jax.local_devices(), scenes, controllers=laws)
+        return _MODELS[key], keys, names
+
+
+def prepare(sweep, trials) -> threading.Thread:
+    """Compile the replays' programs for `sweep`'s trials (`checks.trials_of`) in a
+    thread, beside the trials (`hgjax run` starts it with its first trials): one
+    per record length of its geometric experiments, each run once on its experiment's
+    first trial. The typical trials' replays (`write_typical`, which waits for the
+    thread) then find them compiled. A failure here only leaves them to compile."""
+    import jax
+
+    from hgjax.host import columns
+
+    def compile_all():
+        try:
+            model, keys, names = _model(sweep, trials)
+            lengths = {}
+            for e in sweep.experiments:
+                rows = trials[trials["experiment"] == e.id]
+                p = e.params()
+                if e.sensing == "geometric" and len(rows):
+                    lengths.setdefault(_probes(p), (p, rows.head(1)))
+            for probes, (p, row) in lengths.items():
+                inputs = columns.trial_inputs(row, 1, keys, controllers=names)
+                one = jax.tree.map(lambda a: a[0], inputs)
+                jax.block_until_ready(_trace(probes)(model, p, one))
+        except Exception:  # the replays compile it again, and say why if that fails
+            pass
+
+    thread = threading.Thread(target=compile_all, name="hgjax-replays", daemon=True)
+    thread.start()
+    return thread
 
 
 def check_out(path: str | os.PathLike, flag: str, suffix: str) -> Path:
@@ -144,11 +207,14 @@ def _write(fn, *args):
         raise UserError(f"{args[-1]}: cannot write it ({err.strerror or err})") from None
 
 
-def write_typical(run_dir, workers=None, sweep=None) -> list[Path]:
+def write_typical(run_dir, workers=None, sweep=None, prepared=None) -> list[Path]:
     """Replay the run's typical trials (`pictures.picks`) and write their pictures and index into
     `RUN_DIR/trials/`; the figures are drawn in `workers` where given. `sweep`: the
-    run's, as loaded (default: read from the run). Returns the pictures written."""
+    run's, as loaded (default: read from the run); `prepared`: the thread `prepare`
+    started for it, waited for before the replays. Returns the pictures written."""
     run = records.load_run(run_dir, sweep)
+    if prepared is not None:
+        prepared.join()
     # A replay is geometric sensing: physics trials get no pictures yet.
     geometric = [e.id for e in run.sweep.experiments if e.sensing == "geometric"]
     chosen = pictures.picks(run.trials[run.trials["experiment"].isin(geometric)])

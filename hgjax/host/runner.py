@@ -40,6 +40,7 @@ def run_sweep(
     report: bool = True,
     lanes: int | None = None,
     started: warm.Started | None = None,
+    beside=None,
 ) -> Path:
     """Run every trial of `sweep` that `out` lacks, then write the table and report.
 
@@ -56,6 +57,8 @@ def run_sweep(
       started: the first chunk, dispatched by `warm.start` from what an earlier run of
         this sweep, `chunk_size` and `lanes` kept; a run that keeps its start (a fresh
         run directory, `warm.keepable`) keeps it for the next.
+      beside: called once with the sweep's trials as the first trials start (their
+        program compiled or loaded): work to do while they run.
 
     Raises:
       UserError: the sweep cannot run (`checks`), or `out` holds another run.
@@ -105,6 +108,8 @@ def run_sweep(
             if i == 0 and started is not None:
                 models[g], padded[g] = started.model, started.meta["triangles"]
                 compiled[g] = program.Program.started(started)
+                if beside is not None:
+                    beside(trials)
                 with profile.part("trials"):
                     res = program.result(started.outputs)
                 rundir.write_chunk(out, rows.assign(**columns.result_columns(res, len(rows))))
@@ -125,6 +130,8 @@ def run_sweep(
                 bar.set_postfix_str(f"compiled in {compiled[g].compile_s:.1f} s")
                 if len(compiled) == 1:
                     profile.mark("first trial")
+                    if beside is not None:
+                        beside(trials)
                 if i == 0 and keep and compiled[g].key is not None:  # for the next run
                     kept = compiled[g].place(models[g], params, inputs, jnp.int32(len(rows)))
                     start_key = warm.key(sweep.text, chunk_size, lanes, devices)

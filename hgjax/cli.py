@@ -158,12 +158,17 @@ def cmd_run(args) -> int:
 
 def _prepare_replays(sweep, into: list):
     """What `run_sweep` calls as its first trials start: `seeing.prepare`, its thread
-    kept in `into`."""
+    kept in `into`, where the trials run on an accelerator and leave the host's cores
+    free. Not on the CPU: there the trials' devices are its cores, and a compile beside
+    them slowed them by more than it saved the pictures (PERFORMANCE.md, v22)."""
 
     def beside(trials):
+        import jax
+
         from hgjax.seeing import prepare
 
-        into.append(prepare(sweep, trials))
+        if jax.devices()[0].platform != "cpu":
+            into.append(prepare(sweep, trials))
 
     return beside
 

@@ -188,6 +188,88 @@ def test_show_draws_the_figure_with_the_hand_and_an_animation(run_dir, tmp_path)
     assert gif.stat().st_size < 500_000
 
 
+RENDER_AGAINST_MUJOCO = r"""
+import sys
+import numpy as np
+from hgjax import render
+render.choose_gl()
+import mujoco
+from scenes.scene import build_scene, open_pose
+
+scene = build_scene("concave_cube", 1.0)
+q = open_pose()
+x = np.array([[0.03, 0.0, 0.01], [-0.03, 0.0, 0.01]])
+n = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])
+quat, pos = np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3)
+views, note = render.render_grasp(scene, quat, pos, q, x, n)
+assert note is None, note
+# The reference: MuJoCo's own Renderer, a colour render and a depth render a view, the
+# pixels at the far plane whitened.
+m = render._render_model(scene.model)
+d = mujoco.MjData(m)
+d.qpos[:], d.mocap_pos[0], d.mocap_quat[0] = q, pos, quat
+mujoco.mj_kinematics(m, d)
+m.vis.global_.offwidth, m.vis.global_.offheight = 640, 480
+height, width = render.SIZE
+far = m.vis.map.zfar * m.stat.extent
+with mujoco.Renderer(m, height, width) as renderer:
+    for view, image in zip(render.CAMERAS, views, strict=True):
+        camera = mujoco.MjvCamera()
+        camera.lookat[:] = view["lookat"]
+        camera.distance, camera.azimuth = view["distance"], view["azimuth"]
+        camera.elevation = view["elevation"]
+        renderer.disable_depth_rendering()
+        renderer.update_scene(d, camera)
+        render._mark(renderer.scene, x, n)
+        rgb = renderer.render().copy()
+        renderer.enable_depth_rendering()
+        renderer.update_scene(d, camera)
+        rgb[renderer.render() >= 0.99 * far] = render.BACKGROUND
+        assert image.shape == rgb.shape and image.dtype == rgb.dtype
+        differ = int(np.any(image != rgb, axis=-1).sum())
+        white = float(np.all(image == 255, axis=-1).mean())
+        assert differ == 0 and 0.2 < white < 0.95, (differ, white)
+print("same")
+"""
+
+
+def test_the_rendered_views_are_mujocos_renders(tmp_path):
+    """`render.render_grasp`'s one render a view gives, pixel for pixel, what MuJoCo's
+    `Renderer` gives with a colour and a depth render (the background white)."""
+    missing = _renderer_missing()
+    if missing:
+        pytest.skip(missing)
+    r = subprocess.run(
+        [sys.executable, "-c", RENDER_AGAINST_MUJOCO],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
+    )
+    assert r.returncode == 0 and r.stdout.strip() == "same", r.stderr[-2000:]
+
+
+def test_prepared_replays_compile_once(run, monkeypatch):
+    """`seeing.prepare`'s thread compiles the replays' program (one trace per record
+    length), and the replays then run it: no second trace."""
+    from hgjax.host import checks
+    from hgjax.trial import rollout
+
+    monkeypatch.setattr(seeing, "_TRACES", {})
+    monkeypatch.setattr(seeing, "_MODELS", {})
+    sweep = run.sweep
+    lengths = {rollout.max_probes(e.params()) for e in sweep.experiments}
+    assert len(lengths) == 1
+    (probes,) = lengths
+    seeing.prepare(sweep, checks.trials_of(sweep)).join()
+    assert list(seeing._TRACES) == [probes]
+    assert seeing._trace(probes)._cache_size() == 1
+    again = seeing.replay(dataclasses.replace(run, records=None), list(run.trials.index))
+    assert [r.outcome for r in again] == list(run.trials["outcome"])
+    assert seeing._trace(probes)._cache_size() == 1
+
+
 @pytest.fixture(scope="module")
 def pictured(tmp_path_factory):
     """A run by `hgjax run`, with its typical trials' pictures, and what it printed."""

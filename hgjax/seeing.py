@@ -121,23 +121,31 @@ def prepare(sweep, trials) -> threading.Thread:
 
     from hgjax.host import columns
 
+    # JAX's x64 switch may be the caller's own (`jax.enable_x64` is a context of its
+    # thread): the thread traces as the caller would, or its program is another.
+    x64 = bool(jax.config.jax_enable_x64)
+
     def compile_all():
+        model, keys, names = _model(sweep, trials)
+        lengths = {}
+        for e in sweep.experiments:
+            rows = trials[trials["experiment"] == e.id]
+            p = e.params()
+            if e.sensing == "geometric" and len(rows):
+                lengths.setdefault(_probes(p), (p, rows.head(1)))
+        for probes, (p, row) in lengths.items():
+            inputs = columns.trial_inputs(row, 1, keys, controllers=names)
+            one = jax.tree.map(lambda a: a[0], inputs)
+            jax.block_until_ready(_trace(probes)(model, p, one))
+
+    def run():
         try:
-            model, keys, names = _model(sweep, trials)
-            lengths = {}
-            for e in sweep.experiments:
-                rows = trials[trials["experiment"] == e.id]
-                p = e.params()
-                if e.sensing == "geometric" and len(rows):
-                    lengths.setdefault(_probes(p), (p, rows.head(1)))
-            for probes, (p, row) in lengths.items():
-                inputs = columns.trial_inputs(row, 1, keys, controllers=names)
-                one = jax.tree.map(lambda a: a[0], inputs)
-                jax.block_until_ready(_trace(probes)(model, p, one))
+            with jax.enable_x64(x64):
+                compile_all()
         except Exception:  # the replays compile it again, and say why if that fails
             pass
 
-    thread = threading.Thread(target=compile_all, name="hgjax-replays", daemon=True)
+    thread = threading.Thread(target=run, name="hgjax-replays", daemon=True)
     thread.start()
     return thread
 

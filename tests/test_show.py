@@ -224,6 +224,7 @@ with mujoco.Renderer(m, height, width) as renderer:
         rgb = renderer.render().copy()
         renderer.enable_depth_rendering()
         renderer.update_scene(d, camera)
+        render._mark(renderer.scene, x, n)  # the marks in both: one may lie off the object
         rgb[renderer.render() >= 0.99 * far] = render.BACKGROUND
         assert image.shape == rgb.shape and image.dtype == rgb.dtype
         differ = int(np.any(image != rgb, axis=-1).sum())

@@ -19,6 +19,7 @@ import threading
 from functools import partial
 from pathlib import Path
 
+from hgjax import profile
 from hgjax import render as gl
 from hgjax.analysis import pictures
 from hgjax.analysis import replay as records
@@ -220,21 +221,24 @@ def write_typical(run_dir, workers=None, sweep=None, prepared=None) -> list[Path
     `RUN_DIR/trials/`; the figures are drawn in `workers` where given. `sweep`: the
     run's, as loaded (default: read from the run); `prepared`: the thread `prepare`
     started for it, waited for before the replays. Returns the pictures written."""
-    run = records.load_run(run_dir, sweep)
-    if prepared is not None:
-        prepared.join()
-    # A replay is geometric sensing: physics trials get no pictures yet.
-    geometric = [e.id for e in run.sweep.experiments if e.sensing == "geometric"]
-    chosen = pictures.picks(run.trials[run.trials["experiment"].isin(geometric)])
-    replays = replay(run, [p["trial_id"] for p in chosen])
+    with profile.part("pictures/load"):
+        run = records.load_run(run_dir, sweep)
+        # A replay is geometric sensing: physics trials get no pictures yet.
+        geometric = [e.id for e in run.sweep.experiments if e.sensing == "geometric"]
+        chosen = pictures.picks(run.trials[run.trials["experiment"].isin(geometric)])
+    with profile.part("pictures/replays"):  # their program's compile included
+        if prepared is not None:
+            prepared.join()
+        replays = replay(run, [p["trial_id"] for p in chosen])
     folder = run.path / pictures.PICTURES
     folder.mkdir(exist_ok=True)
     jobs = [(r, run.path / p["file"]) for r, p in zip(replays, chosen, strict=True)]
-    if workers is not None:
-        futures = [workers.submit(draw_trial, *job) for job in jobs]
-        notes = [f.result() for f in futures]
-    else:
-        notes = [draw_trial(*job) for job in jobs]
+    with profile.part("pictures/figures"):
+        if workers is not None:
+            futures = [workers.submit(draw_trial, *job) for job in jobs]
+            notes = [f.result() for f in futures]
+        else:
+            notes = [draw_trial(*job) for job in jobs]
     for p, note in zip(chosen, notes, strict=True):
         p["rendered"] = note is None
     missing = {note for note in notes if note}

@@ -25,7 +25,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from report_time import copy_inputs, export
+from report_time import copy_inputs, export, short_names
 
 PROCESS = r"""
 import json, resource, sys, time
@@ -83,8 +83,7 @@ def main() -> None:
     if not (args.run / "trials.parquet").is_file():
         raise SystemExit(f"pictures_time: {args.run}: no trials.parquet")
     revs = ["HEAD", args.against]
-    names = {rev: subprocess.check_output(["git", "rev-parse", "--short", rev], text=True).strip()
-             for rev in revs}  # fmt: skip
+    names = short_names(revs)
     got: dict[str, list[dict]] = {rev: [] for rev in revs}
     how = "serially in the process" if args.serial else "in two picture workers"
     print(f"{args.run}: the typical trials' pictures, {how}; load {os.getloadavg()}")

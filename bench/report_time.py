@@ -48,6 +48,12 @@ def export(rev: str, into: Path) -> Path:
     return tree
 
 
+def short_names(revs: list[str]) -> dict[str, str]:
+    """Each revision's short commit hash."""
+    run = subprocess.check_output
+    return {rev: run(["git", "rev-parse", "--short", rev], text=True).strip() for rev in revs}
+
+
 def copy_inputs(run: Path, into: Path) -> Path:
     into.mkdir()
     for name in INPUTS:
@@ -111,8 +117,7 @@ def main() -> None:
     if not (args.run / "trials.parquet").is_file():
         raise SystemExit(f"report_time: {args.run}: no trials.parquet")
     revs = ["HEAD", args.against]
-    names = {rev: subprocess.check_output(["git", "rev-parse", "--short", rev], text=True).strip()
-             for rev in revs}  # fmt: skip
+    names = short_names(revs)
     walls: dict[str, list[float]] = {rev: [] for rev in revs}
     cpus: dict[str, list[float]] = {rev: [] for rev in revs}
     parts: dict[str, dict[str, list[float]]] = {rev: {} for rev in revs}

@@ -543,18 +543,41 @@ def trace(model: Model, params: ControllerParams, inputs: TrialInputs, probes: i
         f_n, m_n = (jnp.linalg.norm(v) for v in controller.net_wrench(s.at.x, s.at.n))
         return s.at.x, s.at.n, record_phase(model, params, inputs, s), f_n, m_n, s.t, s.outcome
 
-    def body(s, _):
-        s = jax.lax.cond(running(s), lambda: step(model, params, inputs, s), lambda: s)
-        return s, snap(s)
+    def advance(s):
+        return step(model, params, inputs, s)
 
     if model.sensing == "physics":
-        s0 = init(model, params, inputs)
-        s, rec = jax.lax.scan(body, s0, None, length=probes)
-        rec = [jnp.concatenate([a[None], b]) for a, b in zip(snap(s0), rec, strict=True)]
+        s, rec = _recorded(snap, advance, init(model, params, inputs), probes)
     else:  # from `fresh`, one step site: the record from the second step (the first touch) on
-        s, rec = jax.lax.scan(body, fresh(model, params, inputs), None, length=probes + 2)
-        rec = [a[1:] for a in rec]
+        s, rec = _recorded(snap, advance, fresh(model, params, inputs), probes + 2)
+        rec = [a[2:] for a in rec]
     return finish(model, params, inputs, s), Record(*rec)
+
+
+def _recorded(snap, advance, s0: Trial, steps: int):
+    """(final state, record): `snap` of s0 and of the state after each of up to `steps`
+    steps, `steps + 1` entries. A `while_loop` that stops at the trial's end (a scan would
+    run all `steps`, most of a replay's time on a GPU), the entries after it the last
+    one, frozen, as a state that no longer steps would snap."""
+    first = snap(s0)
+    rec = jax.tree.map(lambda a: jnp.zeros((steps + 1,) + a.shape, a.dtype).at[0].set(a), first)
+
+    def more(c):
+        k, s, _ = c
+        return (k < steps) & running(s)
+
+    def body(c):
+        k, s, rec = c
+        s = advance(s)
+        return k + 1, s, jax.tree.map(lambda r, a: r.at[k + 1].set(a), rec, snap(s))
+
+    k, s, rec = jax.lax.while_loop(more, body, (jnp.int32(0), s0, rec))
+    after = jnp.arange(steps + 1) > k
+
+    def frozen(r):
+        return jnp.where(after.reshape((-1,) + (1,) * (r.ndim - 1)), r[k], r)
+
+    return s, [frozen(r) for r in rec]
 
 
 def record_phase(model: Model, params: ControllerParams, inputs: TrialInputs, s: Trial):

@@ -9,7 +9,6 @@ its per-probe record. Both take controllers of anyone's own (`hgjax.Controller`)
 
 from __future__ import annotations
 
-import functools
 import math
 import os
 import tempfile
@@ -186,7 +185,7 @@ def simulate_trial(
         seed=seed_words(seed),
         obj=np.int32(0),
     )
-    res, rec = _trace()(model, params, inputs, probes=rollout.max_probes(params))
+    res, rec = rollout.traced(model, params, inputs, probes=rollout.max_probes(params))
     row = columns.result_columns(jax.tree.map(lambda a: np.asarray(a)[None], res), 1)
     result = {key: value[0].item() for key, value in row.items()}
     probes = columns.record_rows(0, rec).drop(columns="trial_id")
@@ -201,13 +200,3 @@ def _positive(name: str, value) -> float:
     if not (math.isfinite(number) and number > 0) or isinstance(value, bool):
         raise UserError(f"simulate_trial: {name} must be a positive number, got {value!r}")
     return number
-
-
-@functools.cache
-def _trace():
-    """`rollout.trace`, jitted once per process: compiled once per model and shape."""
-    import jax
-
-    from hgjax.trial import rollout
-
-    return jax.jit(rollout.trace, static_argnames="probes")

@@ -16,7 +16,6 @@ import json
 import os
 import sys
 import threading
-from functools import partial
 from pathlib import Path
 
 from hgjax import profile
@@ -55,6 +54,7 @@ def _simulate(run: Run, ids: list[int], params) -> dict[int, Replay]:
     import jax
 
     from hgjax.host import columns
+    from hgjax.trial import rollout
 
     trials = run.trials
     model, keys, names = _model(run.sweep, trials)
@@ -63,34 +63,15 @@ def _simulate(run: Run, ids: list[int], params) -> dict[int, Replay]:
         row = trials.loc[tid]
         p = params[row["experiment"]]
         inputs = columns.trial_inputs(trials.loc[[tid]], 1, keys, controllers=names)
-        res, rec = _trace(_probes(p))(model, p, jax.tree.map(lambda a: a[0], inputs))
+        one = jax.tree.map(lambda a: a[0], inputs)
+        res, rec = rollout.traced(model, p, one, probes=rollout.max_probes(p))
         label = Outcome(int(res.outcome)).label
         out[tid] = records.from_rows(row, columns.record_rows(tid, rec), label, False, p)
     return out
 
 
-_TRACES: dict = {}
 _MODELS: dict = {}
 _LOCK = threading.Lock()
-
-
-def _trace(probes: int):
-    """The jitted `rollout.trace` of records `probes` long, one per length for the
-    process (`prepare`'s compile is the replays'): the parameters are data."""
-    import jax
-
-    from hgjax.trial import rollout
-
-    with _LOCK:
-        if probes not in _TRACES:
-            _TRACES[probes] = jax.jit(partial(rollout.trace, probes=probes))
-        return _TRACES[probes]
-
-
-def _probes(params) -> int:
-    from hgjax.trial import rollout
-
-    return rollout.max_probes(params)  # one record length, one program
 
 
 def _model(sweep, trials):
@@ -117,10 +98,12 @@ def prepare(sweep, trials) -> threading.Thread:
     thread, beside the trials (`hgjax run` starts it with its first trials): one
     per record length of its geometric experiments, each run once on its experiment's
     first trial. The typical trials' replays (`write_typical`, which waits for the
-    thread) then find them compiled. A failure here only leaves them to compile."""
+    thread) then find them compiled (`rollout.traced`). A failure here only leaves them
+    to compile."""
     import jax
 
     from hgjax.host import columns
+    from hgjax.trial import rollout
 
     # JAX's x64 switch may be the caller's own (`jax.enable_x64` is a context of its
     # thread): the thread traces as the caller would, or its program is another.
@@ -133,11 +116,11 @@ def prepare(sweep, trials) -> threading.Thread:
             rows = trials[trials["experiment"] == e.id]
             p = e.params()
             if e.sensing == "geometric" and len(rows):
-                lengths.setdefault(_probes(p), (p, rows.head(1)))
+                lengths.setdefault(rollout.max_probes(p), (p, rows.head(1)))
         for probes, (p, row) in lengths.items():
             inputs = columns.trial_inputs(row, 1, keys, controllers=names)
             one = jax.tree.map(lambda a: a[0], inputs)
-            jax.block_until_ready(_trace(probes)(model, p, one))
+            jax.block_until_ready(rollout.traced(model, p, one, probes=probes))
 
     def run():
         try:

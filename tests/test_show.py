@@ -253,22 +253,20 @@ def test_the_rendered_views_are_mujocos_renders(tmp_path):
 
 def test_prepared_replays_compile_once(run, monkeypatch):
     """`seeing.prepare`'s thread compiles the replays' program (one trace per record
-    length), and the replays then run it: no second trace."""
+    length), and the replays then run it (`rollout.traced`): no second trace."""
     from hgjax.host import checks
     from hgjax.trial import rollout
 
-    monkeypatch.setattr(seeing, "_TRACES", {})
     monkeypatch.setattr(seeing, "_MODELS", {})
+    rollout.traced.clear_cache()
     sweep = run.sweep
     lengths = {rollout.max_probes(e.params()) for e in sweep.experiments}
     assert len(lengths) == 1
-    (probes,) = lengths
     seeing.prepare(sweep, checks.trials_of(sweep)).join()
-    assert list(seeing._TRACES) == [probes]
-    assert seeing._trace(probes)._cache_size() == 1
+    assert rollout.traced._cache_size() == 1  # one program: one length, one model
     again = seeing.replay(dataclasses.replace(run, records=None), list(run.trials.index))
     assert [r.outcome for r in again] == list(run.trials["outcome"])
-    assert seeing._trace(probes)._cache_size() == 1
+    assert rollout.traced._cache_size() == 1
 
 
 @pytest.fixture(scope="module")

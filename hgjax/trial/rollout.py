@@ -554,6 +554,11 @@ def trace(model: Model, params: ControllerParams, inputs: TrialInputs, probes: i
     return finish(model, params, inputs, s), Record(*rec)
 
 
+traced = jax.jit(trace, static_argnames="probes")
+"""`trace`, jitted once for the process: each record length and model's shapes compile
+once, whoever replays (a run's pictures and records, `hgjax show`, `simulate_trial`)."""
+
+
 def _recorded(snap, advance, s0: Trial, steps: int):
     """(final state, record): `snap` of s0 and of the state after each of up to `steps`
     steps, `steps + 1` entries. A `while_loop` that stops at the trial's end (a scan would

@@ -203,8 +203,10 @@ n = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])
 quat, pos = np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3)
 views, note = render.render_grasp(scene, quat, pos, q, x, n)
 assert note is None, note
-# The reference: MuJoCo's own Renderer, a colour render and a depth render a view, the
-# pixels at the far plane whitened.
+# The reference: MuJoCo's own Renderer, one colour render a view, the pixels left at the
+# clear colour (black: the lit scene draws none) whitened. Its depth render is a
+# segmentation render (unlit, flat colours), whose silhouettes a GL implementation may
+# rasterise a pixel apart from the lit render's: it checks the background only loosely.
 m = render._render_model(scene.model)
 d = mujoco.MjData(m)
 d.qpos[:], d.mocap_pos[0], d.mocap_quat[0] = q, pos, quat
@@ -222,21 +224,29 @@ with mujoco.Renderer(m, height, width) as renderer:
         renderer.update_scene(d, camera)
         render._mark(renderer.scene, x, n)
         rgb = renderer.render().copy()
+        background = np.all(rgb == 0, axis=-1)
+        rgb[background] = render.BACKGROUND
         renderer.enable_depth_rendering()
         renderer.update_scene(d, camera)
         render._mark(renderer.scene, x, n)  # the marks in both: one may lie off the object
-        rgb[renderer.render() >= 0.99 * far] = render.BACKGROUND
+        unlit = renderer.render() >= 0.99 * far
         assert image.shape == rgb.shape and image.dtype == rgb.dtype
-        differ = int(np.any(image != rgb, axis=-1).sum())
+        differ = np.any(image != rgb, axis=-1)
         white = float(np.all(image == 255, axis=-1).mean())
-        assert differ == 0 and 0.2 < white < 0.95, (differ, white)
+        assert not differ.any() and 0.2 < white < 0.95, (
+            int(differ.sum()),
+            int((differ & background).sum()),
+            int(np.abs(image.astype(int) - rgb).max()),
+            white,
+        )
+        assert np.mean(background != unlit) < 1e-3, int((background != unlit).sum())
 print("same")
 """
 
 
 def test_the_rendered_views_are_mujocos_renders(tmp_path):
     """`render.render_grasp`'s one render a view gives, pixel for pixel, what MuJoCo's
-    `Renderer` gives with a colour and a depth render (the background white)."""
+    `Renderer` gives with its colour render (the background white)."""
     missing = _renderer_missing()
     if missing:
         pytest.skip(missing)

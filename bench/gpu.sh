@@ -4,7 +4,9 @@
 #      without the typical trials' pictures (--no-pictures), and a check that both tables agree;
 #      then cold again as a user runs it by default, with the pictures;
 #   2. the bench on the study's concave-cube experiment (2,800 trials; CPU references on
-#      a 200-trial subset), with its lane-pool cast A/B and --scaling.
+#      a 200-trial subset), with its lane-pool cast A/B and --scaling;
+#   3. the bench on every trial of the study (--study: 14,800 on the GPU and on the CPU's
+#      lane pool, the references on a 200-trial subset spread over its experiments).
 # Run from the repository root with wheels for what the GPU image lacks in .whl/
 # (../shared/tools/device_wheels.sh .whl rtree). Results land in $OUT; a short table last.
 set -uo pipefail
@@ -32,8 +34,11 @@ cmp /tmp/paper-cold/trials.parquet /tmp/paper-warm/trials.parquet && echo "cold 
 
 echo "== bench"
 hgjax bench --trials 2800 --scaling --json "$OUT/bench.json" 2>&1 | tee "$OUT/bench.txt"
+echo "== bench, the study's trials"
+hgjax bench --study --json "$OUT/bench-study.json" 2>&1 | tee "$OUT/bench-study.txt"
 
 echo "== summary"
 cat "$OUT/gpu.txt"
 grep -h -E "trials in|wall," "$OUT/study-cold.txt" "$OUT/study-warm.txt" "$OUT/study-pictures.txt"
 grep -h -E "×" "$OUT/bench.txt" | tail -12
+sed -n '/^path/,/^$/p' "$OUT/bench.txt" "$OUT/bench-study.txt"

@@ -4,10 +4,12 @@ Paths: (1) the serial reference — NumPy controller + MuJoCo C, one trial after
 (2) that reference over every CPU core (multiprocessing); (3) hgjax on the CPU, the
 trials as one batch and on a lane pool; (4) hgjax on the GPU when there is one, on a lane
 pool with each cast (brute force and through the clusters, side by side: the model's
-`clustered`) and as one batch. The trials are the study's concave-cube experiment (or a
-fixed, evenly spread subset of it); the CPU references run a fixed subset of those
-trials, since their cost per trial does not depend on how many run, and hgjax on the
-CPU runs that subset and, on its lane pool, every trial too (a pool's cost per trial
+`clustered`) and as one batch. The trials are the study's concave-cube experiment, or
+with `--study` every trial of the study (`sweeps/paper.toml`, all six experiments, as
+`hgjax run` runs them: one model of all their objects, chunks cut by their parameters),
+or a fixed, evenly spread subset of either; the CPU references run a fixed subset of
+those trials, since their cost per trial does not depend on how many run, and hgjax on
+the CPU runs that subset and, on its lane pool, every trial too (a pool's cost per trial
 does depend on how many: `cpu_rows`). Every path reports
 trials/s and probes/s with compile time apart, peak memory, its ratio to the serial
 reference, and how many of the shared trials end with the same outcome.
@@ -28,9 +30,9 @@ import numpy as np
 import pandas as pd
 import trimesh
 
-from hgjax.host import program
-from hgjax.host.columns import result_columns, trial_inputs
-from hgjax.host.sweep import Experiment, expand, load_sweep, metres
+from hgjax.host import checks, program, runner
+from hgjax.host.columns import controller_names, object_keys, result_columns, trial_inputs
+from hgjax.host.sweep import expand, load_sweep, metres
 from hgjax.host.workers import one_thread
 from hgjax.trial import geometry
 from hgjax.trial.kinematics import make_hand
@@ -52,15 +54,20 @@ H100_FP32_FLOPS = 67e12
 CAST_NAMES = {True: "clustered cast", False: "brute-force cast"}
 
 
-def experiment() -> Experiment:
-    """The study's concave-cube experiment, whose trials every path runs."""
-    return next(e for e in load_sweep(PAPER).experiments if e.id == EXPERIMENT)
-
-
 def concave_cube_trials(n: int | None) -> pd.DataFrame:
-    """The experiment's trials, or `n` of them evenly spread."""
+    """The study's concave-cube experiment's trials, or `n` of them evenly spread."""
     trials = expand(load_sweep(PAPER))
-    trials = trials[trials["experiment"] == EXPERIMENT].reset_index(drop=True)
+    return spread(trials[trials["experiment"] == EXPERIMENT], n)
+
+
+def study_trials(n: int | None) -> pd.DataFrame:
+    """Every trial of the study, or `n` of them evenly spread (each experiment's share
+    as in the study: the trials are in expansion order, experiment by experiment)."""
+    return spread(expand(load_sweep(PAPER)), n)
+
+
+def spread(trials: pd.DataFrame, n: int | None) -> pd.DataFrame:
+    """`trials`, or `n` of them evenly spread through their order."""
     if n is not None and n < len(trials):
         trials = trials.iloc[np.linspace(0, len(trials) - 1, n).round().astype(int)]
     return trials.reset_index(drop=True)
@@ -69,37 +76,49 @@ def concave_cube_trials(n: int | None) -> pd.DataFrame:
 _WORKER = {}
 
 
-def _serial_init():
-    """Build the scene once per worker process, outside the timed part."""
+def _reference(key: tuple[str, float]):
+    """The scene of an object (spec, scale) and the reference's hand on it, built once
+    per process."""
     from hgjax.reference import serial
 
-    scene = build_scene(EXPERIMENT)
-    _WORKER.update(scene=scene, hand=serial.SerialHand(scene), params=experiment().params())
+    if key not in _WORKER:
+        scene = build_scene(*key)
+        _WORKER[key] = scene, serial.SerialHand(scene)
+    return _WORKER[key]
 
 
-def _worker_init():
+def _params(experiment: str):
+    """The controller parameters of one of the study's experiments."""
+    if "params" not in _WORKER:
+        _WORKER["params"] = {e.id: e.params() for e in load_sweep(PAPER).experiments}
+    return _WORKER["params"][experiment]
+
+
+def _worker_init(keys):
+    """Build each object's scene once per worker process, outside the timed part."""
     jax.config.update("jax_platforms", "cpu")  # a worker process never touches the GPU
     one_thread()  # a core each, as a careful researcher would run them
-    _serial_init()
+    for key in keys:
+        _reference(key)
+    _params(EXPERIMENT)
 
 
 def _serial_worker(rows: list[dict]) -> list[tuple[int, str, int]]:
     from hgjax.reference import serial
 
-    if not _WORKER:
-        _serial_init()
     out = []
     for r in rows:
+        scene, hand = _reference((r["object_spec"], r["scale"]))
         quat = [r["quat_w"], r["quat_x"], r["quat_y"], r["quat_z"]]
         res = serial.simulate(
-            _WORKER["scene"],
+            scene,
             quat,
             [r["pos_x"], r["pos_y"], r["pos_z"]],
             metres(r["step_size_mm"]),
             r["controller"],
             r["seed"],
-            _WORKER["params"],
-            _WORKER["hand"],
+            _params(r["experiment"]),
+            hand,
         )
         out.append((r["trial_id"], res.outcome.label, res.n_probes))
     return out
@@ -109,12 +128,13 @@ def run_serial(rows: pd.DataFrame, workers: int):
     """Outcomes, wall time and peak memory (MiB) of the reference on `workers` processes,
     one BLAS thread each (`workers.ONE_THREAD`); the serial reference is one such process.
 
-    Worker start-up (imports, building the scene) is left out of the time: what is
+    Worker start-up (imports, building the scenes) is left out of the time: what is
     measured is the trials, as a researcher's long run would see them.
     """
     records = rows.to_dict("records")
     parts = [records[i::workers] for i in range(workers)]
-    with mp.get_context("spawn").Pool(workers, initializer=_worker_init) as pool:
+    spawn = mp.get_context("spawn")
+    with spawn.Pool(workers, initializer=_worker_init, initargs=(object_keys(rows),)) as pool:
         pool.map(_serial_worker, [[] for _ in range(workers)])  # wait for every worker
         t0 = time.perf_counter()
         out = [x for part in pool.map(_serial_worker, parts) for x in part]
@@ -132,27 +152,40 @@ def run_hgjax(rows, devices, batch: int | None = None, lanes=None, mesh=None, cl
     batch: trials per call (default all of `rows`), at most all of them, rounded up to a
       multiple of the devices (`program.chunk_size`).
     lanes: the lane pool's width in all (`program.Program`); None steps each batch whole.
-    mesh: (vertices, faces) in place of the concave cube's own.
+    mesh: (vertices, faces) in place of the object's own (trials of one object only).
     clusters: True or False casts through the clusters or by brute force on the
       devices; None, their default (`program.clustered`).
+
+    The program is the runner's (`runner.run_sweep`): one model of every object of
+    `rows` (study trials in expansion order), the chunks cut where the controller
+    parameters change (`runner.cut_chunks`), all on the one compiled program.
     """
-    params = experiment().params()
-    scene = build_scene(EXPERIMENT)
-    vertices, faces = mesh or (scene.mesh.vertices, scene.mesh.faces)
+    sweep = load_sweep(PAPER)
     device = devices[0]
     cast = program.clustered(device.platform) if clusters is None else clusters
+    names = controller_names(rows)
+    laws = runner.laws_of(sweep, names)
     with jax.default_device(device):
-        objects = stack([triangles_from_mesh(vertices, faces, padded(len(faces)))])
-        model = Model(hand=make_hand(), objects=objects, clustered=cast)
+        if mesh is None:
+            keys = object_keys(rows)
+            scenes = checks.scenes_of(sweep, rows)
+            built = [scenes[k] for k in keys]
+            model = program.make_model(devices, built, clusters=cast, controllers=laws)
+        else:
+            keys, (vertices, faces) = None, mesh
+            objects = stack([triangles_from_mesh(vertices, faces, padded(len(faces)))])
+            model = Model(hand=make_hand(), objects=objects, clustered=cast)
+            model = model.with_controllers(laws)
         size = program.chunk_size(devices, batch or len(rows), len(rows))
-        chunks = [rows.iloc[i : i + size] for i in range(0, len(rows), size)]
-        inputs = [trial_inputs(c, size) for c in chunks]
-        compiled = program.Program(devices, model, params, inputs[0], lanes, disk=False)
-        compiled(model, params, inputs[0])  # warm: the first call moves the constants
+        chunks = runner.cut_chunks(sweep, rows, size)
+        inputs = [trial_inputs(c, size, keys, controllers=names) for c, _ in chunks]
+        first = chunks[0][1]
+        compiled = program.Program(devices, model, first, inputs[0], lanes, disk=False)
+        compiled(model, first, inputs[0])  # warm: the first call moves the constants
         t0 = time.perf_counter()
         cols = [
             result_columns(compiled(model, params, i, len(c)), len(c))
-            for c, i in zip(chunks, inputs, strict=True)
+            for (c, params), i in zip(chunks, inputs, strict=True)
         ]
         wall = time.perf_counter() - t0
     table = pd.DataFrame({k: np.concatenate([c[k] for c in cols]) for k in ("outcome", "n_probes")})
@@ -283,10 +316,10 @@ def print_table(results: list[Row]) -> None:
         )
 
 
-def cast_rate(r: Row) -> str:
-    """What one GPU row's casts did: rays/s, ray–triangle tests/s and the share of the
-    H100's FP32 peak they took (kinematics and the rest of a probe not counted)."""
-    pad = padded(len(build_scene(EXPERIMENT).mesh.faces))
+def cast_rate(r: Row, pad: int) -> str:
+    """What one GPU row's casts did, on objects padded to `pad` triangles: rays/s,
+    ray–triangle tests/s and the share of the H100's FP32 peak they took (kinematics
+    and the rest of a probe not counted)."""
     rays = r.probes_per_s * RAYS_PER_PROBE
     if r.cast == CAST_NAMES[True]:
         boxes = pad // geometry.CLUSTER
@@ -313,14 +346,12 @@ def main(args) -> int:
         if args.json:
             Path(args.json).write_text(json.dumps({"physics": paths}, indent=2))
         return 0
-    n_all = args.trials or (64 if args.quick else 2800)
-    rows = concave_cube_trials(n_all)
-    n_ref = min(n_all, 24 if args.quick else 200)
-    ref_rows = rows.iloc[np.linspace(0, len(rows) - 1, n_ref).round().astype(int)]
+    trials_of = study_trials if args.study else concave_cube_trials
+    rows = trials_of(args.trials or (64 if args.quick else None))
+    ref_rows = spread(rows, 24 if args.quick else 200)
     cores = os.cpu_count() or 1
-    print(
-        f"bench: {EXPERIMENT}, {len(rows)} trials (CPU references: {len(ref_rows)}), {cores} cores"
-    )
+    what = "the study" if args.study else EXPERIMENT
+    print(f"bench: {what}, {len(rows)} trials (CPU references: {len(ref_rows)}), {cores} cores")
     gpus = [d for d in jax.devices() if d.platform == "gpu"]
     results = reference_rows(ref_rows, cores) + cpu_rows(ref_rows, rows)
     results += gpu_rows(rows, gpus[0]) if gpus else []
@@ -328,8 +359,12 @@ def main(args) -> int:
     print_table(results)
     on_gpu = [r for r in results if r.platform == "gpu"]
     if on_gpu:
-        print("\n" + cast_rate(max(on_gpu, key=lambda r: r.trials_per_s)))
-    scaled = scaling(rows, gpus[0]) if args.scaling and gpus else None
+        pad = padded(max(len(build_scene(*key).mesh.faces) for key in object_keys(rows)))
+        print("\n" + cast_rate(max(on_gpu, key=lambda r: r.trials_per_s), pad))
+    if args.scaling and gpus:  # on the concave cube, whose mesh it subdivides
+        scaled = scaling(concave_cube_trials(args.trials) if args.study else rows, gpus[0])
+    else:
+        scaled = None
     if args.json:
         paths = [r.summary() for r in results]
         Path(args.json).write_text(json.dumps({"paths": paths, "scaling": scaled}, indent=2))

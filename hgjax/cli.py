@@ -335,7 +335,18 @@ def parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="hgjax against the serial and all-cores CPU references")
     b.add_argument("--quick", action="store_true", help="a CPU-sized subset (a couple of minutes)")
-    b.add_argument("--trials", type=_positive_int, help="trials of the concave-cube experiment")
+    b.add_argument(
+        "--trials",
+        type=_positive_int,
+        help="this many of the bench's trials, evenly spread (default all: 2,800, or 14,800 "
+        "with --study; 64 with --quick)",
+    )
+    b.add_argument(
+        "--study",
+        action="store_true",
+        help="every trial of the study (sweeps/paper.toml, six experiments) in place of its "
+        "concave-cube experiment",
+    )
     b.add_argument(
         "--scaling", action="store_true", help="also trials/s against batch size and triangles"
     )

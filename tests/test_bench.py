@@ -18,7 +18,9 @@ def test_the_bench_runs_every_cpu_path_on_the_same_trials(tmp_path, capsys):
     references have no compile; the serial code on every core is the serial code, and
     hgjax's two CPU programs (one batch, the lane pool) end each trial alike."""
     out = tmp_path / "bench.json"
-    args = argparse.Namespace(quick=False, trials=2, scaling=False, json=str(out), physics=False)
+    args = argparse.Namespace(
+        quick=False, trials=2, scaling=False, json=str(out), physics=False, study=False
+    )
     assert bench.main(args) == 0
     paths = json.loads(out.read_text())["paths"]
     names = [p["path"] for p in paths]
@@ -33,6 +35,20 @@ def test_the_bench_runs_every_cpu_path_on_the_same_trials(tmp_path, capsys):
     assert paths[2]["cast"] == paths[3]["cast"] == bench.CAST_NAMES[True]  # the CPU's
     printed = capsys.readouterr().out
     assert all(name in printed for name in names)
+
+
+def test_the_study_bench_runs_each_trial_on_its_own_object_and_parameters():
+    """`--study`'s trials spread over the six experiments: hgjax's program of all their
+    objects (the runner's) ends each as the serial reference does on that trial's own
+    scene and parameters, in outcome and probe count (the study agrees on 97% of its
+    trials, so one of six may differ; a wrong object or parameter set moves most)."""
+    rows = bench.study_trials(6)
+    assert len(bench.object_keys(rows)) >= 5 and rows["experiment"].nunique() >= 5
+    serial, *_ = bench.run_serial(rows, 1)
+    hgjax, *_ = bench.run_hgjax(rows, jax.devices("cpu")[:1])
+    assert list(hgjax.index) == list(serial.index) == list(rows["trial_id"])
+    same = (hgjax["outcome"] == serial["outcome"]) & (hgjax["n_probes"] == serial["n_probes"])
+    assert same.sum() >= 5, pd.concat([serial, hgjax], axis=1)
 
 
 def test_the_cpu_pool_also_runs_every_trial_where_the_references_run_a_subset(monkeypatch):
@@ -131,7 +147,9 @@ def test_the_gpu_rows_run_the_pool_with_each_cast_side_by_side(monkeypatch, caps
     monkeypatch.setattr(bench, "run_hgjax", fake_run)
     listed = {"cpu": [cpu], None: [cpu, gpu]}
     monkeypatch.setattr(bench.jax, "devices", lambda kind=None: listed[kind])
-    args = argparse.Namespace(quick=False, trials=4, scaling=False, json=None, physics=False)
+    args = argparse.Namespace(
+        quick=False, trials=4, scaling=False, json=None, physics=False, study=False
+    )
     assert bench.main(args) == 0
     lanes = bench.pool_lanes([gpu], 4)
     assert lanes == 1  # 4 trials: the pool's width, where the runner would step one batch

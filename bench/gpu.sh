@@ -7,7 +7,7 @@
 #      a 200-trial subset), with its lane-pool cast A/B and --scaling;
 #   3. the bench on every trial of the study (--study: 14,800 on the GPU and on the CPU's
 #      lane pool, the references on a 200-trial subset spread over its experiments).
-# Run from the repository root with wheels for what the GPU image lacks in .whl/
+# SCALING= (set, empty) leaves --scaling out. Run from the repository root with wheels for what the GPU image lacks in .whl/
 # (../shared/tools/device_wheels.sh .whl rtree). Results land in $OUT; a short table last.
 set -uo pipefail
 OUT=${OUT:-/tmp/hgjax-gpu}
@@ -33,7 +33,7 @@ cp /tmp/paper-cold/run.json "$OUT/run-cold.json"
 cmp /tmp/paper-cold/trials.parquet /tmp/paper-warm/trials.parquet && echo "cold and warm tables identical"
 
 echo "== bench"
-hgjax bench --trials 2800 --scaling --json "$OUT/bench.json" 2>&1 | tee "$OUT/bench.txt"
+hgjax bench --trials 2800 ${SCALING---scaling} --json "$OUT/bench.json" 2>&1 | tee "$OUT/bench.txt"
 echo "== bench, the study's trials"
 hgjax bench --study --json "$OUT/bench-study.json" 2>&1 | tee "$OUT/bench-study.txt"
 

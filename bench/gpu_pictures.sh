@@ -2,7 +2,8 @@
 # The study cold as a user runs it by default (the typical trials' pictures drawn), on a
 # GPU machine, for this tree and each tree named after it, taking turns, ROUNDS rounds
 # (default 2): each run from an empty compile cache, `hgjax run --profile`; a short table
-# last (wall, compile, trials, pictures, report). Run from the repository root with the
+# last (wall, compile, trials, pictures, report); ARGS adds to `hgjax run`'s arguments
+# (ARGS=--no-pictures: the study cold without them). Run from the repository root with the
 # wheels in .whl/ (bench/gpu_setup.sh) and the other trees exported beside it, e.g.
 #   git archive REV | tar -x -C ../old; bash bench/gpu_pictures.sh ../old
 set -uo pipefail
@@ -17,7 +18,7 @@ for round in $(seq "${ROUNDS:-2}"); do
     rm -rf "$HGJAX_CACHE" /tmp/pictures-run
     start=$(date +%s.%N)
     (cd "$tree" && PYTHONPATH=/tmp/site:$tree python3 -m hgjax.cli run sweeps/paper.toml \
-      --out /tmp/pictures-run --no-progress --profile) > "$OUT/pictures-$name-$round.txt" 2>&1
+      --out /tmp/pictures-run --no-progress --profile ${ARGS:-}) > "$OUT/pictures-$name-$round.txt" 2>&1
     echo "wall, process start to exit: $(wall $start) s" >> "$OUT/pictures-$name-$round.txt"
     echo "$name round $round: $(grep -h 'trials in' "$OUT/pictures-$name-$round.txt")" \
       "$(grep -h 'wall,' "$OUT/pictures-$name-$round.txt")"

@@ -8,7 +8,6 @@ columns of `trials.parquet`, a `rollout.Record` the rows of `records.parquet`.
 from __future__ import annotations
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
@@ -47,13 +46,17 @@ def trial_inputs(
         index = {key: i for i, key in enumerate(keys)}
         pairs = zip(r["object_spec"], r["scale"], strict=True)
         obj = np.array([index[key] for key in pairs], np.int32)
+    # NumPy arrays, which the program's call puts on its devices: `jnp.asarray` would
+    # compile an XLA program per shape first (on a GPU a kernel build apiece), and
+    # splitting device arrays over several devices another (PERFORMANCE.md v23).
+    dtype = jax.dtypes.canonicalize_dtype(dtype)
     return rollout.TrialInputs(
-        quat=jnp.asarray(r[["quat_w", "quat_x", "quat_y", "quat_z"]].to_numpy(), dtype),
-        pos=jnp.asarray(r[["pos_x", "pos_y", "pos_z"]].to_numpy(), dtype),
-        step_size=jnp.asarray(metres(r["step_size_mm"].to_numpy()), dtype),
-        controller=jnp.asarray([controllers.index(c) for c in r["controller"]], jnp.int32),
-        seed=jnp.asarray(seed_words(r["seed"].to_numpy())),
-        obj=jnp.asarray(obj),
+        quat=r[["quat_w", "quat_x", "quat_y", "quat_z"]].to_numpy(dtype),
+        pos=r[["pos_x", "pos_y", "pos_z"]].to_numpy(dtype),
+        step_size=np.asarray(metres(r["step_size_mm"].to_numpy()), dtype),
+        controller=np.array([controllers.index(c) for c in r["controller"]], np.int32),
+        seed=np.asarray(seed_words(r["seed"].to_numpy())),
+        obj=obj,
     )
 
 

@@ -186,7 +186,7 @@ class Program:
             lanes = None
         self.lanes = lanes
         fn, self.place = batch_function(devices, lanes)
-        args = self.place(model, params, inputs, jnp.int32(self.size))
+        args = self.place(model, params, inputs, np.int32(self.size))
         leaves, tree = jax.tree.flatten(args)
         # Over the flat leaves: what jax.export keeps must not hold the model's functions.
         flat = jax.jit(lambda *leaves: fn(*tree.unflatten(leaves))._asdict())
@@ -225,7 +225,7 @@ class Program:
     def __call__(self, model, params, inputs, count: int | None = None) -> rollout.Result:
         """Results of the chunk `inputs`, whose first `count` trials are real (default all).
         `model` may be the model's flat leaves (`warm.Started.model`)."""
-        count = jnp.int32(self.size if count is None else count)
+        count = np.int32(self.size if count is None else count)
         leaves = jax.tree.leaves(self.place(model, params, inputs, count))
         return result(self.compiled(*leaves))
 

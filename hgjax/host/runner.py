@@ -18,7 +18,6 @@ from functools import partial
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
@@ -133,7 +132,7 @@ def run_sweep(
                     if beside is not None:
                         beside(trials)
                 if i == 0 and keep and compiled[g].key is not None:  # for the next run
-                    kept = compiled[g].place(models[g], params, inputs, jnp.int32(len(rows)))
+                    kept = compiled[g].place(models[g], params, inputs, np.int32(len(rows)))
                     start_key = warm.key(sweep.text, chunk_size, lanes, devices)
                     warm.save(start_key, compiled[g], kept, models[g], _ids(rows), padded[g])
             with profile.part("trials"):

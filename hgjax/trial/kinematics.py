@@ -76,7 +76,9 @@ def make_hand(m: mujoco.MjModel | None = None, tip_sites=None) -> Hand:
     base = m.body_parentid[bodies[:, 0]]
     if (m.body_jntnum[base] != 0).any() or (m.body_parentid[base] != 0).any():
         raise ValueError("each finger's base must be a fixed body of the world")
-    f32 = lambda a: jnp.asarray(np.asarray(a, np.float32))  # noqa: E731  MJX's dtype
+    # Put on the device as they are: `jnp.asarray` would compile an XLA program for each
+    # shape (on a GPU a kernel build apiece, PERFORMANCE.md v23).
+    f32 = lambda a: jax.device_put(np.asarray(a, np.float32))  # noqa: E731  MJX's dtype
     # A fixed body of the world sits where its own offset puts it: MJX's products with the
     # world's identity frame give these same bits.
     return Hand(
@@ -88,8 +90,8 @@ def make_hand(m: mujoco.MjModel | None = None, tip_sites=None) -> Hand:
         jnt_axis=f32(m.jnt_axis[chains]),
         qpos0=f32(m.qpos0[m.jnt_qposadr[chains]]),
         tip_pos=f32(_site_in_body(m, info.tip_site, bodies[:, -1])),
-        lower=jnp.asarray(info.lower),
-        upper=jnp.asarray(info.upper),
+        lower=jax.device_put(info.lower),
+        upper=jax.device_put(info.upper),
     )
 
 

@@ -126,12 +126,13 @@ def cmd_run(args) -> int:
         from hgjax.render import choose_gl
 
         choose_gl()
-    from hgjax.host.workers import picture_workers
+    from hgjax.host.workers import picture_workers, report_workers
 
     replays = []  # the replays' programs, compiled beside the trials for the pictures
     t_start = time.perf_counter()
     # First: the workers' imports run beside ours, the compile and the trials.
-    with (picture_workers() if pictures else None) or contextlib.nullcontext() as workers:
+    workers = picture_workers() if pictures else report_workers() if reports else None
+    with workers or contextlib.nullcontext():
         with profile.part("import"):
             from hgjax.host.runner import run_sweep
 
@@ -145,6 +146,7 @@ def cmd_run(args) -> int:
             report=reports and not pictures,
             started=started,
             beside=_prepare_replays(sweep, replays) if pictures else None,
+            workers=None if pictures else workers,
         )
         if pictures:  # the typical trials' pictures first: the report links them
             _pictures_and_report(out, sweep, workers, t_start, replays[0] if replays else None)

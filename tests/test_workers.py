@@ -102,3 +102,30 @@ def _alive(pids: list[int]) -> bool:
         if state != "Z":
             return True
     return False
+
+
+def test_the_report_alone_is_drawn_in_workers_on_a_many_core_machine(monkeypatch, tmp_path):
+    """`hgjax run --no-pictures` hands its report workers to the run where the machine has
+    `REPORT_CORES` (a GPU's host, whose trials leave the cores idle), and none below; the
+    workers are closed when the run returns."""
+    from hgjax import cli
+    from hgjax.host import runner, workers
+
+    handed = []
+
+    def run_sweep(sweep, out, workers=None, **kwargs):
+        handed.append(workers)
+        out.mkdir(parents=True, exist_ok=True)
+        return out
+
+    closed = []
+    monkeypatch.setattr(runner, "run_sweep", run_sweep)
+    monkeypatch.setattr(workers.Workers, "__init__", lambda self, modules, n: None)
+    monkeypatch.setattr(workers.Workers, "close", lambda self: closed.append(self))
+    sweep = Path(__file__).resolve().parents[1] / "sweeps" / "quick.toml"
+    for cores in (workers.REPORT_CORES - 1, workers.REPORT_CORES):
+        monkeypatch.setattr(os, "cpu_count", lambda c=cores: c)
+        args = ["run", str(sweep), "--out", str(tmp_path / str(cores)), "--no-pictures"]
+        assert cli.main(args) == 0
+    assert handed[0] is None and isinstance(handed[1], workers.Workers)
+    assert closed == [handed[1]]

@@ -49,8 +49,9 @@ def write_report(run_dir: str | os.PathLike, workers: Workers | None = None) -> 
     its trials for the typical trials' pictures, so they are up and warm by now), the
     figures are drawn in them, a share each (`figures.shares`), while this process
     computes the statistics; without, one job after another here (`hgjax report`, and
-    `hgjax run --no-pictures`: workers started for the report alone cost more than they
-    save on a small machine, PERFORMANCE.md v9 and v19). The files are the same, byte for
+    `hgjax run --no-pictures` on fewer cores than `workers.REPORT_CORES`: workers
+    started for the report alone cost more than they save on a small machine,
+    PERFORMANCE.md v9 and v19). The files are the same, byte for
     byte, either way.
 
     Args:

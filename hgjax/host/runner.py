@@ -40,6 +40,7 @@ def run_sweep(
     lanes: int | None = None,
     started: warm.Started | None = None,
     beside=None,
+    workers=None,
 ) -> Path:
     """Run every trial of `sweep` that `out` lacks, then write the table and report.
 
@@ -58,6 +59,7 @@ def run_sweep(
         run directory, `warm.keepable`) keeps it for the next.
       beside: called once with the sweep's trials as the first trials start (their
         program compiled or loaded): work to do while they run.
+      workers: `hgjax.host.workers.Workers` to draw the report's figures in, or None.
 
     Raises:
       UserError: the sweep cannot run (`checks`), or `out` holds another run.
@@ -155,7 +157,7 @@ def run_sweep(
             model = program.make_model(devices, [scenes()[k] for k in keys[0]], controllers=laws)
         write_records(out, sweep, groups[0][1], model, keys[0], names)
     if report:
-        _report(out, t_start, info["compile_s"], len(trials))
+        _report(out, t_start, info["compile_s"], len(trials), workers)
     return out
 
 
@@ -231,12 +233,12 @@ def _progress(sweep: Sweep, total: int, show: bool):
     return tqdm(total=total, unit="trial", disable=not show, desc=sweep.name, dynamic_ncols=True)
 
 
-def _report(out: Path, t_start: float, compile_s: float | None, n: int) -> None:
+def _report(out: Path, t_start: float, compile_s: float | None, n: int, workers=None) -> None:
     from hgjax.analysis.report import write_report
 
     t_report = time.perf_counter()
     with profile.part("report"):
-        write_report(out)
+        write_report(out, workers)
     t_end = time.perf_counter()
     compiled = "" if compile_s is None else f"compile {compile_s:.1f} s, "
     print(

@@ -20,6 +20,12 @@ from concurrent.futures import Future, ProcessPoolExecutor
 
 MIN_CORES = 2
 """`picture_workers` starts worker processes on machines of at least this many cores."""
+REPORT_CORES = 8
+"""`report_workers` starts worker processes for the report alone on machines of at least
+this many cores: on the 2-core CPU their imports, beside the compile, cost the study's
+cold start more than they saved its report (PERFORMANCE.md v19); on a GPU's 16-core
+host, whose trials leave the cores idle, they cut the report (v23). Between the two,
+not measured."""
 
 
 ONE_THREAD = 1
@@ -77,11 +83,16 @@ def picture_workers() -> Workers | None:
     """`Workers` for the end of `hgjax run`: the typical trials' pictures
     (`seeing.write_typical`), then the report's figures (`write_report`), as many as the
     cores; None (both drawn one after another, in the caller) on a machine of fewer than
-    `MIN_CORES`. Not started for the report alone: on the 2-core CPU their imports, beside
-    the compile, cost the study's cold start more than they saved its report
-    (PERFORMANCE.md, v19)."""
+    `MIN_CORES`. For the report alone, `report_workers`."""
     cores = os.cpu_count() or 1
     return Workers(["hgjax.seeing"], cores) if cores >= MIN_CORES else None
+
+
+def report_workers() -> Workers | None:
+    """`Workers` for the report's figures alone (`hgjax run --no-pictures`), as many as
+    the cores, on a machine of at least `REPORT_CORES`; else None (drawn in the caller)."""
+    cores = os.cpu_count() or 1
+    return Workers(["hgjax.analysis.figures"], cores) if cores >= REPORT_CORES else None
 
 
 def one_thread() -> None:

@@ -3,7 +3,7 @@
 # GPU machine for each variant named, the variants taking turns, ROUNDS rounds (default
 # 2); a short table last. A variant is 'NAME TREE [VAR=VALUE ...]': a tree exported
 # beside this one (`git archive REV | tar -x -C DIR`; . for this tree) and environment
-# variables for its runs. ARGS adds to `hgjax run`'s arguments (e.g. --no-pictures).
+# variables for its runs. SWEEP replaces the study (sweeps/paper.toml); ARGS adds to `hgjax run`'s arguments (e.g. --no-pictures).
 # Run from the repository root with the wheels in .whl/ (bench/gpu_setup.sh), e.g.
 #   ARGS=--no-pictures bash bench/gpu_cold.sh 'new .' 'old ../old' \
 #     'new-noprealloc . XLA_PYTHON_CLIENT_PREALLOCATE=false'
@@ -18,7 +18,7 @@ for round in $(seq "${ROUNDS:-2}"); do
     rm -rf "$HGJAX_CACHE" /tmp/cold-run
     start=$(date +%s.%N)
     (cd "$tree" && env ${envs:-} PYTHONPATH=/tmp/site:$tree python3 -m hgjax.cli run \
-      sweeps/paper.toml --out /tmp/cold-run --no-progress --profile ${ARGS:-}) > "$log" 2>&1
+      "${SWEEP:-sweeps/paper.toml}" --out /tmp/cold-run --no-progress --profile ${ARGS:-}) > "$log" 2>&1
     echo "wall, process start to exit: $(wall $start) s" >> "$log"
   done
 done

@@ -176,7 +176,12 @@ def _cast_clusters(
     g = objects.v0.shape[1] // objects.lo.shape[1]
     which = jnp.minimum(jnp.stack(which, axis=1), entry.shape[1] - 1)
     row = (which[:, :, None] * g + jnp.arange(g, dtype=jnp.int32)).reshape(origin.shape[0], -1)
-    pick = lambda a: tuple(a[obj, row, i] for i in range(3))  # noqa: E731  (R, M) each
+
+    def pick(a):  # each cluster's rows read as one block, then split by component
+        blocks = a.reshape(a.shape[0], -1, g, 3)[obj, which]  # (R, nearest, g, 3)
+        rows = blocks.reshape(origin.shape[0], -1, 3)
+        return tuple(rows[..., i] for i in range(3))  # (R, M) each
+
     v0, e1, e2 = pick(objects.v0), pick(objects.e1), pick(objects.e2)
     t = _hit_distances(v0, e1, e2, origin, direction, length)
     dist, row = _nearest(t, row)

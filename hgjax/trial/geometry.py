@@ -27,8 +27,10 @@ import numpy as np
 
 CLUSTER = 32
 """Triangles per cluster of the two-level cast."""
-NEAREST_CLUSTERS = 8
-"""Clusters whose triangles a ray tests: those whose boxes it enters first."""
+NEAREST_CLUSTERS = 4
+"""Clusters whose triangles a ray tests: those whose boxes it enters first (a ray they
+leave open is cast again against every triangle). On the 2-core CPU's lane pool of
+concave-cube trials, 4 ran 1.1–1.4× faster than 8, 6, 3 or 2 (PERFORMANCE.md v23)."""
 BOX_MARGIN = 1e-5
 """Padding of each cluster's box (m): far above the rounding of a hit point (~1e-8 m) and
 of the caster's barycentric slack (1e-5 of an edge), so a box holds every hit."""

@@ -18,6 +18,16 @@ from hgjax import profile  # first: its clock starts at import, about the proces
 from hgjax.errors import UserError
 from hgjax.host import cores
 
+PREALLOCATE = "XLA_PYTHON_CLIENT_PREALLOCATE"
+
+
+def _gpu_memory_on_demand() -> None:
+    """A GPU's memory taken as the program needs it, unless the user chose (`PREALLOCATE`):
+    JAX's default takes 75% of the card at the first transfer, which on an H200 held up
+    the study's cold start by 1.9 s (its "model" part, 2.0 s against 0.1; the study
+    peaks at 336 MiB; PERFORMANCE.md v23)."""
+    os.environ.setdefault(PREALLOCATE, "false")
+
 
 def _quiet_imports() -> None:
     # MJX logs a line per optional backend it cannot import (warp); users need none of them.
@@ -366,6 +376,7 @@ def parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     _quiet_imports()
     cores.every_core()  # before anything starts JAX's backend
+    _gpu_memory_on_demand()
     try:
         args = parser().parse_args(argv)
         return args.func(args)

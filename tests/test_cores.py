@@ -49,3 +49,16 @@ def test_nothing_is_set_once_jax_is_imported(monkeypatch):
 
     cores.every_core()
     assert cores.VARIABLE not in os.environ
+
+
+def test_the_commands_take_a_gpus_memory_on_demand_unless_the_user_chose(monkeypatch):
+    """`hgjax` sets XLA_PYTHON_CLIENT_PREALLOCATE=false before JAX's backend starts (JAX
+    would otherwise take 75% of a GPU at its first transfer); a value the user set stays."""
+    from hgjax import cli
+
+    monkeypatch.delenv(cli.PREALLOCATE, raising=False)
+    assert cli.main(["cache"]) == 0
+    assert os.environ[cli.PREALLOCATE] == "false"
+    monkeypatch.setenv(cli.PREALLOCATE, "true")
+    assert cli.main(["cache"]) == 0
+    assert os.environ[cli.PREALLOCATE] == "true"

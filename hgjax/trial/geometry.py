@@ -30,7 +30,9 @@ CLUSTER = 32
 NEAREST_CLUSTERS = 4
 """Clusters whose triangles a ray tests: those whose boxes it enters first (a ray they
 leave open is cast again against every triangle). On the 2-core CPU's lane pool of
-concave-cube trials, 4 ran 1.1–1.4× faster than 8, 6, 3 or 2 (PERFORMANCE.md v23)."""
+concave-cube trials 4 ran 1.08–1.22× faster than 8, and 1.1–1.6× faster than 6, 3 or 2;
+with the block read of `_cast_clusters`, the study's trials 1.5–1.7× faster than with 8
+(PERFORMANCE.md v23)."""
 BOX_MARGIN = 1e-5
 """Padding of each cluster's box (m): far above the rounding of a hit point (~1e-8 m) and
 of the caster's barycentric slack (1e-5 of an edge), so a box holds every hit."""

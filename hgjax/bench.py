@@ -49,8 +49,9 @@ FLOPS_PER_TEST = 40
 FLOPS_PER_BOX = 16
 """Of one ray–box slab test (three axes: two products, min/max), with its share of the
 repeated min that picks the nearest boxes."""
-H100_FP32_FLOPS = 67e12
-"""NVIDIA H100 SXM peak non-tensor FP32 rate (vendor datasheet)."""
+HOPPER_FP32_FLOPS = 67e12
+"""NVIDIA H100 SXM and H200 SXM peak non-tensor FP32 rate (vendor datasheets: the same
+chip, 67 TFLOP/s); the bench's GPUs so far were these."""
 CAST_NAMES = {True: "clustered cast", False: "brute-force cast"}
 
 
@@ -100,7 +101,7 @@ def _worker_init(keys):
     one_thread()  # a core each, as a careful researcher would run them
     for key in keys:
         _reference(key)
-    _params(EXPERIMENT)
+    _params(EXPERIMENT)  # the sweep's parameters read here too, not in the timed part
 
 
 def _serial_worker(rows: list[dict]) -> list[tuple[int, str, int]]:
@@ -318,7 +319,7 @@ def print_table(results: list[Row]) -> None:
 
 def cast_rate(r: Row, pad: int) -> str:
     """What one GPU row's casts did, on objects padded to `pad` triangles: rays/s,
-    ray–triangle tests/s and the share of the H100's FP32 peak they took (kinematics
+    ray–triangle tests/s and the share of an H100's or H200's FP32 peak they took (kinematics
     and the rest of a probe not counted)."""
     rays = r.probes_per_s * RAYS_PER_PROBE
     if r.cast == CAST_NAMES[True]:
@@ -332,9 +333,9 @@ def cast_rate(r: Row, pad: int) -> str:
     return (
         f"GPU ({r.path}): {rays:.3g} rays/s ({RAYS_PER_PROBE} a probe), each tested "
         f"against {how}: {rays * per_ray:.3g} ray-triangle tests/s "
-        f"({rays * pad:.3g}/s brute-force equivalent); {flops / H100_FP32_FLOPS:.1%} of the "
-        f"H100's FP32 peak at {FLOPS_PER_TEST} flops a triangle test, {FLOPS_PER_BOX} a box "
-        "(kinematics and the rest of a probe not counted)"
+        f"({rays * pad:.3g}/s brute-force equivalent); {flops / HOPPER_FP32_FLOPS:.1%} of an "
+        f"H100's or H200's FP32 peak at {FLOPS_PER_TEST} flops a triangle test, "
+        f"{FLOPS_PER_BOX} a box (kinematics and the rest of a probe not counted)"
     )
 
 

@@ -25,7 +25,8 @@ def _gpu_memory_on_demand() -> None:
     """A GPU's memory taken as the program needs it, unless the user chose (`PREALLOCATE`):
     JAX's default takes 75% of the card at the first transfer, which on an H200 held up
     the study's cold start by 1.9 s (its "model" part, 2.0 s against 0.1; the study
-    peaks at 336 MiB; PERFORMANCE.md v23)."""
+    needs a few hundred MiB: the bench's GPU rows on its 14,800 trials peaked at 51–336
+    MiB; PERFORMANCE.md v23)."""
     os.environ.setdefault(PREALLOCATE, "false")
 
 

@@ -51,7 +51,6 @@ def replay(run: Run, ids: list[int]) -> list[Replay]:
 
 def _simulate(run: Run, ids: list[int], params) -> dict[int, Replay]:
     """The trials `ids` simulated again, each with its record (`rollout.trace`)."""
-    import jax
 
     from hgjax.host import columns
     from hgjax.trial import rollout
@@ -62,8 +61,7 @@ def _simulate(run: Run, ids: list[int], params) -> dict[int, Replay]:
     for tid in ids:
         row = trials.loc[tid]
         p = params[row["experiment"]]
-        inputs = columns.trial_inputs(trials.loc[[tid]], 1, keys, controllers=names)
-        one = jax.tree.map(lambda a: a[0], inputs)
+        one = columns.one_trial(trials.loc[[tid]], keys, names)
         res, rec = rollout.traced(model, p, one, probes=rollout.max_probes(p))
         label = Outcome(int(res.outcome)).label
         out[tid] = records.from_rows(row, columns.record_rows(tid, rec), label, False, p)
@@ -118,8 +116,7 @@ def prepare(sweep, trials) -> threading.Thread:
             if e.sensing == "geometric" and len(rows):
                 lengths.setdefault(rollout.max_probes(p), (p, rows.head(1)))
         for probes, (p, row) in lengths.items():
-            inputs = columns.trial_inputs(row, 1, keys, controllers=names)
-            one = jax.tree.map(lambda a: a[0], inputs)
+            one = columns.one_trial(row, keys, names)
             jax.block_until_ready(rollout.traced(model, p, one, probes=probes))
 
     def run():

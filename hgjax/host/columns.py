@@ -47,8 +47,8 @@ def trial_inputs(
         pairs = zip(r["object_spec"], r["scale"], strict=True)
         obj = np.array([index[key] for key in pairs], np.int32)
     # NumPy arrays, which the program's call puts on its devices: `jnp.asarray` would
-    # compile an XLA program per shape first (on a GPU a kernel build apiece), and
-    # splitting device arrays over several devices another (PERFORMANCE.md v23).
+    # compile a small XLA program per shape and conversion first, and splitting device
+    # arrays over several devices another (PERFORMANCE.md v23).
     dtype = jax.dtypes.canonicalize_dtype(dtype)
     return rollout.TrialInputs(
         quat=r[["quat_w", "quat_x", "quat_y", "quat_z"]].to_numpy(dtype),
@@ -58,6 +58,12 @@ def trial_inputs(
         seed=np.asarray(seed_words(r["seed"].to_numpy())),
         obj=obj,
     )
+
+
+def one_trial(row: pd.DataFrame, keys=None, controllers=CONTROLLERS) -> rollout.TrialInputs:
+    """The inputs of the one trial in `row` (a frame of one row), unbatched: what
+    `rollout.trace` takes. `keys`, `controllers` as in `trial_inputs`."""
+    return jax.tree.map(lambda a: a[0], trial_inputs(row, 1, keys, controllers=controllers))
 
 
 def result_columns(res: rollout.Result, n: int) -> dict[str, np.ndarray]:

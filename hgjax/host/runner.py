@@ -254,8 +254,7 @@ def write_records(out: Path, sweep: Sweep, trials: pd.DataFrame, model, keys, na
         params = exp.params()
         probes = rollout.max_probes(params)
         for _, row in trials[trials["experiment"] == exp.id].head(sweep.record).iterrows():
-            row_inputs = columns.trial_inputs(row.to_frame().T, 1, keys, controllers=names)
-            one = jax.tree.map(lambda a: a[0], row_inputs)
+            one = columns.one_trial(row.to_frame().T, keys, names)
             _, rec = rollout.traced(model, params, one, probes=probes)
             frames.append(columns.record_rows(int(row["trial_id"]), rec))
     rundir.write_table(out, pd.concat(frames, ignore_index=True), "records.parquet")

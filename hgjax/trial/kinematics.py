@@ -76,8 +76,8 @@ def make_hand(m: mujoco.MjModel | None = None, tip_sites=None) -> Hand:
     base = m.body_parentid[bodies[:, 0]]
     if (m.body_jntnum[base] != 0).any() or (m.body_parentid[base] != 0).any():
         raise ValueError("each finger's base must be a fixed body of the world")
-    # Put on the device as they are: `jnp.asarray` would compile an XLA program for each
-    # shape (on a GPU a kernel build apiece, PERFORMANCE.md v23).
+    # Put on the device as they are: `jnp.asarray` would compile a small XLA program for
+    # each shape before the trials' own (PERFORMANCE.md v23).
     f32 = lambda a: jax.device_put(np.asarray(a, np.float32))  # noqa: E731  MJX's dtype
     # A fixed body of the world sits where its own offset puts it: MJX's products with the
     # world's identity frame give these same bits.

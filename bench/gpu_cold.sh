@@ -22,13 +22,14 @@ for round in $(seq "${ROUNDS:-2}"); do
     echo "wall, process start to exit: $(wall $start) s" >> "$log"
   done
 done
-printf "%-24s %s\n" variant "wall | import backend model trace lower compile trials report | first trial"
+printf "%-24s %s\n" variant \
+  "wall | import backend model trace lower compile trials pictures report | first trial"
 for spec in "$@"; do
   read -r name _ <<< "$spec"
   for round in $(seq "${ROUNDS:-2}"); do
     log="$OUT/cold-$name-$round.txt"
-    parts=$(for p in import backend model trace lower compile trials report; do
-      grep -m1 -E "^$p +" "$log" | awk '{print $2}'; done | tr '\n' ' ')
+    parts=$(for p in import backend model trace lower compile trials pictures report; do
+      v=$(grep -m1 -E "^$p +" "$log" | awk '{print $2}'); echo "${v:--}"; done | tr '\n' ' ')
     printf "%-24s %s | %s| %s\n" "$name/$round" "$(grep -m1 'wall,' "$log" | awk '{print $(NF-1)}')" \
       "$parts" "$(grep -m1 '^first trial at' "$log" | awk '{print $4}')"
   done

@@ -99,17 +99,19 @@ def pool(
     def body(carry):
         s, trial, queued, out = carry
         free = ~running(s)
-        need = (queued < count) & ((jnp.mean(free) >= REFILL_FRACTION) | jnp.all(free))
+        wanted = (queued < count) & (jnp.mean(free) >= REFILL_FRACTION)
+        # Every lane free: the queue's next trials start, or (none left) the last results
+        # are written, in the one refill.
+        need = wanted | jnp.all(free)
         s, trial, queued, out = jax.lax.cond(need, refill, lambda c: c, (s, trial, queued, out))
         return run_segment(s, trial), trial, queued, out
 
     def more(carry):
-        s, _, queued, _ = carry
-        return (queued < count) | jnp.any(running(s))
+        s, trial, queued, _ = carry
+        return (queued < count) | jnp.any(running(s)) | jnp.any(trial >= 0)
 
     carry = (s0, jnp.full(lanes, -1, jnp.int32), jnp.int32(0), out)
-    s, trial, _, out = jax.lax.while_loop(more, body, carry)
-    return write(out, s, trial, jnp.ones(lanes, bool))
+    return jax.lax.while_loop(more, body, carry)[3]
 
 
 def _where_lanes(mask, a, b):

@@ -6,7 +6,9 @@ with an empty persistent cache) under `jax.profiler`, with XLA:CPU's trace event
 thread, largest first: the HLO passes, the thunk emitter, each fusion's MLIR emitter
 (`FusionCompiler::Compile`, on the codegen threads) and LLVM's machine code
 (`JitCompiler::Compile`). Python's own frames (the trace and lowering) are left out;
-`compile_time.py` times those. The profiler slows the compile a little.
+`compile_time.py` times those. The profiler slows the compile a little. Last, the fused
+kernels' MLIR emitters: how many, and a least-squares fit of each one's time to a
+fixed cost and a cost per op (their `op_count`): what a kernel fewer saves.
 
 Usage: python bench/xla_compile_split.py [--sweep sweeps/paper.toml] [--top 25]
 """
@@ -48,6 +50,7 @@ def main() -> None:
         (path,) = glob.glob(str(Path(tmp) / "trace" / "**" / "*.xplane.pb"), recursive=True)
         data = ProfileData.from_file(path)
     total, count = collections.Counter(), collections.Counter()
+    kernels = []  # (seconds, ops) of each fused kernel's emitter
     for plane in data.planes:
         for line in plane.lines:
             thread = line.name.split("/")[0]
@@ -56,6 +59,9 @@ def main() -> None:
                     continue
                 total[thread, event.name] += event.duration_ns / 1e9
                 count[thread, event.name] += 1
+                stats = dict(event.stats)
+                if event.name == "FusionCompiler::Compile" and "op_count" in stats:
+                    kernels.append((event.duration_ns / 1e9, int(stats["op_count"])))
     print(
         f"{args.sweep}: XLA compile {measured['compile_s']:.2f} s wall "
         f"({measured['cpu']['compile_s']:.2f} s CPU), {measured['hlo_ops']} ops, "
@@ -64,6 +70,16 @@ def main() -> None:
     print(f"{'seconds':>8} {'events':>7}  {'thread':<28} event")
     for (thread, name), seconds in total.most_common(args.top):
         print(f"{seconds:8.3f} {count[thread, name]:7d}  {thread[:28]:<28} {name[:90]}")
+    if len(kernels) > 1:
+        import numpy as np
+
+        seconds, ops = np.array(kernels).T
+        (fixed, per_op), *_ = np.linalg.lstsq(np.c_[np.ones_like(ops), ops], seconds, rcond=None)
+        print(
+            f"fused kernels' emitters: {len(kernels)} kernels, {seconds.sum():.2f} s, "
+            f"{int(ops.sum())} ops; fit: {1e3 * fixed:.1f} ms a kernel"
+            f" + {1e6 * per_op:.0f} us an op"
+        )
 
 
 if __name__ == "__main__":

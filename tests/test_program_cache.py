@@ -17,7 +17,7 @@ import pytest
 from hgjax.host import program, program_cache, warm
 from hgjax.host.columns import trial_inputs
 from hgjax.host.sweep import expand, parse_sweep
-from hgjax.trial import laws, xla
+from hgjax.trial import laws
 from hgjax.trial.params import ControllerParams
 from scenes.scene import build_scene
 
@@ -156,7 +156,7 @@ def test_each_part_of_the_key_misses(base, change, monkeypatch):
             with jax.default_matmul_precision("highest"):
                 assert program_cache.key(devices, None, args) != key
             return
-        elif change == "xla flags":  # how XLA compiles, as the trial's own options do
+        elif change == "xla flags":  # how XLA compiles (here: without FMA)
             monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_max_isa=AVX")
         elif change == "host cpu":  # an executable for its instruction set, not another's
             monkeypatch.setattr(program_cache, "host_cpu", lambda: "another cpu")
@@ -166,22 +166,6 @@ def test_each_part_of_the_key_misses(base, change, monkeypatch):
         elif change == "device count":
             devices = devices * 2
         assert program_cache.key(devices, lanes, args) != key
-
-
-@pytest.mark.parametrize("disk", [False, True])
-def test_a_runs_program_compiles_with_the_trials_options(base, disk, tmp_path, monkeypatch):
-    """`program.Program` (kept on disk or not) and `program.batch_function` compile with
-    `xla.OPTIONS`: an option XLA does not know fails each of their compiles by name."""
-    devices, model, _ = base
-    monkeypatch.setenv("HGJAX_CACHE", str(tmp_path))
-    monkeypatch.setattr(xla, "OPTIONS", {"xla_no_such_option": True})
-    with jax.enable_x64(False):
-        _, params, inputs, _ = _args(model)
-        with pytest.raises(jax.errors.JaxRuntimeError, match="xla_no_such_option"):
-            program.Program(devices, model, params, inputs, disk=disk)
-        fn, place = program.batch_function(devices)
-        with pytest.raises(jax.errors.JaxRuntimeError, match="xla_no_such_option"):
-            fn.trace(*place(*_args(model))).lower().compile()
 
 
 def test_the_same_program_has_the_same_key(base):

@@ -17,7 +17,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from hgjax import profile
 from hgjax.host import program_cache
-from hgjax.trial import pool, rollout, xla
+from hgjax.trial import pool, rollout
 from hgjax.trial.kinematics import make_hand
 from hgjax.trial.model import Model
 from hgjax.trial.physics import make_physics
@@ -112,22 +112,15 @@ enable_compilation_cache = program_cache.enable_compilation_cache
 
 
 def batch_function(devices: list, lanes: int | None = None):
-    """The batched trial over `devices`, jitted with the trial's compiler options
-    (`xla.OPTIONS`), and how to place its arguments there (`batched`)."""
-    fn, place = batched(devices, lanes)
-    return jax.jit(fn, compiler_options=xla.OPTIONS), place
-
-
-def batched(devices: list, lanes: int | None = None):
-    """The batched trial over `devices`, not jitted, and how to place its arguments there.
+    """The batched trial over `devices`, and how to place its arguments there.
 
     It is fn(model, params, inputs, count): `count` (int32) is how many of the chunk's
     trials are real, the rest padding it to the compiled size.
     lanes: None steps every trial of a chunk at once (`rollout.batch`, padding included);
     a number, a lane pool of that many lanes in all (`pool.pool`), shared among the
     devices, which runs no padding.
-    One device: the function itself. Several: `shard_map` over a `Mesh` of the trial
-    axis, each device running its own share (its own while loop) on the replicated model.
+    One device: plain `jit`. Several: `shard_map` over a `Mesh` of the trial axis, each
+    device running its own share (its own while loop) on the replicated model.
     """
     if lanes is None:
 
@@ -140,7 +133,7 @@ def batched(devices: list, lanes: int | None = None):
             return pool.pool(model, params, inputs, width, count=count)
 
     if len(devices) == 1:
-        return fn, lambda *args: args
+        return jax.jit(fn), lambda *args: args
     mesh = Mesh(np.asarray(devices), ("trials",))
     trials, whole = PartitionSpec("trials"), PartitionSpec()
 
@@ -167,13 +160,13 @@ def batched(devices: list, lanes: int | None = None):
     def place(model, params, inputs, count):
         return put(model, rep), put(params, rep), put(inputs, split), put(count, rep)
 
-    return sharded, place
+    return jax.jit(sharded), place
 
 
 class Program:
     """One compiled batched trial for a model and a batch size (compile timed apart).
 
-    lanes: as in `batched`; a pool at least as wide as the chunk is one batch.
+    lanes: as in `batch_function`; a pool at least as wide as the chunk is one batch.
     disk: keep the program and its executable on disk (`program_cache`), where a later
       process with the same key loads the executable (or, failing that, the program
       untraced, whose compile the compilation cache serves; `cached`: this one did). A
@@ -192,13 +185,11 @@ class Program:
         if lanes is not None and lanes >= self.size:
             lanes = None
         self.lanes = lanes
-        fn, self.place = batched(devices, lanes)
+        fn, self.place = batch_function(devices, lanes)
         args = self.place(model, params, inputs, np.int32(self.size))
         leaves, tree = jax.tree.flatten(args)
         # Over the flat leaves: what jax.export keeps must not hold the model's functions.
-        flat = jax.jit(
-            lambda *leaves: fn(*tree.unflatten(leaves))._asdict(), compiler_options=xla.OPTIONS
-        )
+        flat = jax.jit(lambda *leaves: fn(*tree.unflatten(leaves))._asdict())
         with profile.part("trace"):  # or find the kept program
             self.key = program_cache.key(devices, lanes, args) if disk else None
         kept = None if self.key is None else program_cache.load_compiled(self.key, leaves)

@@ -42,7 +42,6 @@ from jax.experimental import serialize_executable
 
 from hgjax import profile
 from hgjax.files import atomic_write, cache_dir
-from hgjax.trial import xla
 
 PROGRAMS = "programs"
 """The kept programs' folder under `cache_dir()`."""
@@ -185,7 +184,7 @@ def versions(packages) -> dict[str, str]:
 
 def config() -> dict[str, str]:
     """JAX's settings of `CONFIG`, as text, and the XLA flags the process was given
-    (`XLA_FLAGS`: they change how XLA compiles, as `xla.OPTIONS` do)."""
+    (`XLA_FLAGS`: they change how XLA compiles)."""
     settings = {name: str(getattr(jax.config, name)) for name in CONFIG}
     return settings | {"XLA_FLAGS": os.environ.get("XLA_FLAGS", "")}
 
@@ -281,7 +280,7 @@ def compile(exported: jax.export.Exported, leaves, key: str | None = None) -> ja
     executable XLA compiled here (not one the cache served) is kept under it for
     `load_executable`."""
     with profile.part("lower"):
-        lowered = jax.jit(exported.call, compiler_options=xla.OPTIONS).trace(*leaves).lower()
+        lowered = jax.jit(exported.call).trace(*leaves).lower()
     hits = []
 
     def heard(event: str, **kwargs) -> None:

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hgjax.names import Outcome
-from hgjax.trial import controller, laws, machine, physics, probe, sensing, xla
+from hgjax.trial import controller, laws, machine, physics, probe, sensing
 from hgjax.trial.geometry import quat_to_mat
 from hgjax.trial.machine import Fingers, Phase
 from hgjax.trial.model import Model
@@ -554,7 +554,7 @@ def trace(model: Model, params: ControllerParams, inputs: TrialInputs, probes: i
     return finish(model, params, inputs, s), Record(*rec)
 
 
-traced = jax.jit(trace, static_argnames="probes", compiler_options=xla.OPTIONS)
+traced = jax.jit(trace, static_argnames="probes")
 """`trace`, jitted once for the process: each record length and model's shapes compile
 once, whoever replays (a run's pictures and records, `hgjax show`, `simulate_trial`)."""
 

@@ -233,8 +233,9 @@ def ik(hand: Hand, q0: jnp.ndarray, targets: jnp.ndarray, pitch=None, pitch_weig
         (rad; pi/2 points the fingertip straight at the other finger). The finger's
         redundant DoF then holds the fingertip's axis, as a poking finger does.
       pitch_weight: metres per radian of pitch error (default `PITCH_WEIGHT`); may be
-        traced, and 0 is exactly IK without a pitch target (the zero row drops out of
-        the damped least squares).
+        traced; 0 is IK without a pitch target in exact arithmetic (the zero row drops
+        out of the damped least squares), not to the bit: the larger system rounds
+        otherwise (6% of float32 joint angles differ, PERFORMANCE.md v24).
 
     One `forward` per iteration, `IK_ITERATIONS` + 1 in all: the last measures where
     the fingers ended and takes no step.

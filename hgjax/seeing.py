@@ -51,7 +51,6 @@ def replay(run: Run, ids: list[int]) -> list[Replay]:
 
 def _simulate(run: Run, ids: list[int], params) -> dict[int, Replay]:
     """The trials `ids` simulated again, each with its record (`rollout.trace`)."""
-
     from hgjax.host import columns
     from hgjax.trial import rollout
 

@@ -107,8 +107,10 @@ def pool(
         return run_segment(s, trial), trial, queued, out
 
     def more(carry):
-        s, trial, queued, _ = carry
-        return (queued < count) | jnp.any(running(s)) | jnp.any(trial >= 0)
+        _, trial, queued, _ = carry
+        # A lane holds a trial (running, or ended and not yet written) while its index is
+        # set: every running lane's is.
+        return (queued < count) | jnp.any(trial >= 0)
 
     carry = (s0, jnp.full(lanes, -1, jnp.int32), jnp.int32(0), out)
     return jax.lax.while_loop(more, body, carry)[3]

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
+import sweep_program
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
@@ -54,18 +55,13 @@ def main() -> int:
     jax.config.update("jax_enable_x64", False)
     from test_runner import TINY
 
-    from hgjax.host import checks, columns, program, runner
     from hgjax.host.sweep import parse_sweep
     from hgjax.trial import rollout
 
-    sweep = parse_sweep(TINY, "tiny.toml")
-    trials = checks.trials_of(sweep)
-    scenes = checks.scenes_of(sweep, trials)
-    keys, names = columns.object_keys(trials), columns.controller_names(trials)
-    laws = runner.laws_of(sweep, names)
-    model = program.make_model(jax.local_devices(), [scenes[k] for k in keys], controllers=laws)
-    (rows, params), *_ = runner.cut_chunks(sweep, trials, len(trials))
-    inputs = columns.trial_inputs(rows, len(rows), keys, controllers=names)
+    built = sweep_program.build(parse_sweep(TINY, "tiny.toml"))
+    model = built.model
+    (rows, params), *_ = built.chunks(len(built.trials))
+    inputs = built.inputs(rows, len(rows))
     k = args.small
     take = lambda n: jax.tree.map(lambda a: a[:n], inputs)  # noqa: E731
     batch = jax.jit(rollout.batch, compiler_options=options)

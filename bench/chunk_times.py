@@ -28,6 +28,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import sweep_program
+
 CHUNK = 2048
 """Trials per chunk: the runner's on the 2-core CPU (1,024 a device, two devices)."""
 LANES = 64
@@ -42,27 +44,23 @@ def measure(chunks: int, threads: bool, outcomes: str) -> dict:
     import jax.numpy as jnp
     import numpy as np
 
-    from hgjax.host import checks, columns, program, runner
+    from hgjax.host import program
     from hgjax.host.sweep import load_sweep
 
     sweep = load_sweep(str(Path(__file__).resolve().parents[1] / "sweeps" / "paper.toml"))
-    trials = checks.trials_of(sweep)
-    scenes = checks.scenes_of(sweep, trials)
     devices = jax.local_devices()
-    keys, names = columns.object_keys(trials), columns.controller_names(trials)
-    model = program.make_model(
-        devices, [scenes[k] for k in keys], controllers=runner.laws_of(sweep, names)
-    )
-    cut = runner.cut_chunks(sweep, trials, CHUNK)[:chunks]
+    built = sweep_program.build(sweep, devices=devices)
+    model = built.model
+    cut = built.chunks(CHUNK)[:chunks]
     share = CHUNK // 2 if threads else CHUNK
     fn, place = program.batch_function(devices, LANES // 2 if threads else LANES)
-    first = columns.trial_inputs(cut[0][0][:share], share, keys, controllers=names)
+    first = built.inputs(cut[0][0][:share], share)
     t0 = time.perf_counter()
     compiled = fn.trace(*place(model, cut[0][1], first, jnp.int32(share))).lower().compile()
     compile_s = time.perf_counter() - t0
 
     def run(rows, params):
-        inputs = columns.trial_inputs(rows, CHUNK, keys, controllers=names)
+        inputs = built.inputs(rows, CHUNK)
         if not threads:
             args = place(model, params, inputs, np.int32(len(rows)))
             return jax.block_until_ready(compiled(*args)).outcome

@@ -29,6 +29,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import sweep_program
+
 ROOT = Path(__file__).resolve().parent.parent
 PARTS = ("trace_s", "lower_s", "compile_s")
 
@@ -43,30 +45,15 @@ def measure(sweep_path: str) -> dict:
     except ImportError:
         pass
     import jax
-    import jax.numpy as jnp
 
-    from hgjax.host import checks, columns, program, runner
     from hgjax.host.sweep import load_sweep
 
     import_s = time.perf_counter() - t_import
-    sweep = load_sweep(sweep_path)
-    trials = checks.trials_of(sweep)
-    scenes = checks.scenes_of(sweep, trials)
     devices = jax.local_devices()
-    keys = columns.object_keys(trials)
-    names = columns.controller_names(trials)
-    laws = runner.laws_of(sweep, names)
-    model = program.make_model(devices, [scenes[key] for key in keys], controllers=laws)
-    size = program.chunk_size(devices, sweep.chunk_size, len(trials))
-    rows, params = runner.cut_chunks(sweep, trials, size)[0]
-    inputs = columns.trial_inputs(rows, size, keys, controllers=names)
-    lanes = program.default_lanes(devices, size)
-    if lanes is not None and lanes >= size:  # as `program.Program` does
-        lanes = None
-    fn, place = program.batch_function(devices, lanes)
-    args = place(model, params, inputs, jnp.int32(size))
+    built = sweep_program.build(load_sweep(sweep_path), devices=devices)
+    first = sweep_program.first_chunk(built, devices)
     clocks = [(time.perf_counter(), time.process_time())]
-    traced = fn.trace(*args)
+    traced = first.fn.trace(*first.args)
     clocks.append((time.perf_counter(), time.process_time()))
     lowered = traced.lower()
     clocks.append((time.perf_counter(), time.process_time()))
@@ -79,8 +66,8 @@ def measure(sweep_path: str) -> dict:
         "import_s": import_s,
         **wall,
         "cpu": cpu,
-        "batch": size,
-        "lanes": lanes,
+        "batch": first.size,
+        "lanes": first.lanes,
         "device": f"{len(devices)} x {devices[0].device_kind}",
         "hlo_chars": len(text),
         "hlo_ops": len(re.findall(r"= stablehlo\.|^\s*stablehlo\.", text, re.M)),

@@ -18,6 +18,8 @@ import os
 import re
 import tempfile
 
+import sweep_program
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -28,23 +30,12 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="hgjax-fusions-") as tmp:
         os.environ["HGJAX_CACHE"] = tmp
         import jax
-        import jax.numpy as jnp
 
-        from hgjax.host import checks, columns, program, runner
         from hgjax.host.sweep import load_sweep
 
-        sweep = load_sweep(args.sweep)
-        trials = checks.trials_of(sweep)
-        scenes = checks.scenes_of(sweep, trials)
         devices = jax.local_devices()
-        keys, names = columns.object_keys(trials), columns.controller_names(trials)
-        laws = runner.laws_of(sweep, names)
-        model = program.make_model(devices, [scenes[k] for k in keys], controllers=laws)
-        size = program.chunk_size(devices, sweep.chunk_size, len(trials))
-        rows, params = runner.cut_chunks(sweep, trials, size)[0]
-        inputs = columns.trial_inputs(rows, size, keys, controllers=names)
-        fn, place = program.batch_function(devices, program.default_lanes(devices, size))
-        text = fn.trace(*place(model, params, inputs, jnp.int32(size))).lower().compile().as_text()
+        first = sweep_program.first_chunk(sweep_program.build(load_sweep(args.sweep)), devices)
+        text = first.fn.trace(*first.args).lower().compile().as_text()
     lines = [line for line in text.splitlines() if re.search(r"= \S+ fusion\(", line)]
     fusions = [(re.findall(r'op_name="([^"]*)"', line) or [""])[0] for line in lines]
     counts = collections.Counter("/".join(name.split("/")[: args.depth]) or "?" for name in fusions)

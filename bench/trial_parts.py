@@ -18,9 +18,10 @@ import time
 
 import jax
 import jax.numpy as jnp
+import sweep_program
 
 from hgjax.bench import PAPER
-from hgjax.host import checks, columns, program, runner
+from hgjax.host import checks
 from hgjax.host.sweep import load_sweep
 from hgjax.trial import kinematics, probe, rollout
 
@@ -32,14 +33,9 @@ def batch(lanes: int):
     study, the model built as `hgjax run` builds it."""
     sweep = load_sweep(PAPER)
     trials = checks.trials_of(sweep)
-    trials = trials[trials["experiment"] == "concave_cube"]
-    scenes = checks.scenes_of(sweep, trials)
-    keys, names = columns.object_keys(trials), columns.controller_names(trials)
-    devices = jax.local_devices()
-    laws = runner.laws_of(sweep, names)
-    model = program.make_model(devices, [scenes[key] for key in keys], controllers=laws)
-    rows, params = runner.cut_chunks(sweep, trials, lanes)[0]
-    return model, params, columns.trial_inputs(rows, lanes, keys, controllers=names)
+    built = sweep_program.build(sweep, trials[trials["experiment"] == "concave_cube"])
+    rows, params = built.chunks(lanes)[0]
+    return built.model, params, built.inputs(rows, lanes)
 
 
 def functions(model, params, inputs):

@@ -20,9 +20,10 @@ import time
 t_import = time.perf_counter()
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
+import sweep_program  # noqa: E402
 from jax.experimental import serialize_executable  # noqa: E402
 
-from hgjax.host import checks, columns, program, runner  # noqa: E402
+from hgjax.host import program  # noqa: E402
 from hgjax.host.sweep import load_sweep  # noqa: E402
 from hgjax.trial import rollout  # noqa: E402
 
@@ -37,23 +38,10 @@ def timed(label, fn, *args):
 def main(path: str) -> None:
     print(f"{'import':<28} {time.perf_counter() - t_import:7.3f} s")
     program.enable_compilation_cache()
-    sweep = load_sweep(path)
-    trials = checks.trials_of(sweep)
-    scenes = timed("mesh build", checks.scenes_of, sweep, trials)
     devices = jax.local_devices()
-    keys, names = columns.object_keys(trials), columns.controller_names(trials)
-    model = timed(
-        "model",
-        lambda: program.make_model(
-            devices, [scenes[k] for k in keys], controllers=runner.laws_of(sweep, names)
-        ),
-    )
-    size = program.chunk_size(devices, sweep.chunk_size, len(trials))
-    rows, params = runner.cut_chunks(sweep, trials, size)[0]
-    inputs = columns.trial_inputs(rows, size, keys, controllers=names)
-    lanes = program.default_lanes(devices, size)
-    fn, place = program.batch_function(devices, lanes)
-    args = place(model, params, inputs, jnp.int32(size))
+    built = sweep_program.build(load_sweep(path), devices=devices, timed=timed)
+    first = sweep_program.first_chunk(built, devices)
+    fn, args = first.fn, first.args
 
     traced = timed("jit trace", fn.trace, *args)
     lowered = timed("jit lower", traced.lower)

@@ -132,6 +132,53 @@ def test_controllers_share_poses_but_not_seeds(quick_frame):
         assert cell["seed"].nunique() == 2
 
 
+def test_seeds_and_perturbations_are_the_identities_digests():
+    """Each trial's seed and pose perturbation as the module docstring defines them, from
+    the trial's identity by `json.dumps`, SHA-256 and NumPy's `default_rng` (the
+    expansion builds the JSON once per cell and draws without a Generator)."""
+    import hashlib
+    import itertools
+
+    sweep = load_sweep(QUICK)
+    key = ["experiment", "object_spec", "scale", "controller", "step_size_mm"]
+    frame = expand(sweep).fillna({"orientation_deg": -1.0})
+    frame = frame.set_index([*key, "orientation_deg", "trial"])
+
+    def digest(parts):
+        return hashlib.sha256(json.dumps(parts, separators=(",", ":")).encode()).digest()
+
+    checked = 0
+    for exp in sweep.experiments:
+        for spec, scale, controller, step, orientation, trial in itertools.product(
+            exp.objects, exp.scales, exp.controllers, exp.step_sizes_mm,
+            exp.orientations_deg or (None,), range(exp.trials),
+        ):  # fmt: skip
+            identity = [sweep.seed, exp.id, object_label(spec), scale, step, orientation, trial]
+            seed = int.from_bytes(digest(["trial", *identity, controller])[:8], "little") >> 1
+            pose = int.from_bytes(digest(["pose", *identity])[:16], "little")
+            angle = -1.0 if orientation is None else orientation
+            row = frame.loc[(exp.id, spec, scale, controller, step, angle, trial)]
+            assert row["seed"] == seed
+            if exp.pose == "orientation":
+                rng = np.random.default_rng(pose)
+                assert row["perturb_deg"] == rng.uniform(-exp.perturb_deg, exp.perturb_deg)
+            checked += 1
+    assert checked == len(frame)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    seed=st.integers(0, 2**128 - 1),
+    low=st.floats(-1e3, 1e3),
+    width=st.floats(0.0, 1e3),
+)
+def test_uniform_is_default_rngs(seed, low, width):
+    from hgjax.host.sweep import _uniform
+
+    want = np.random.default_rng(seed).uniform(low, low + width)
+    assert _uniform(seed, low, low + width) == want
+
+
 def test_trials_in_a_cell_differ(quick_frame):
     cell = quick_frame[(quick_frame["experiment"] == "sphere") & (quick_frame["step_size_mm"] == 2)]
     cell = cell[cell["controller"] == "convex"]

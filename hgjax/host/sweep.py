@@ -312,14 +312,18 @@ def _experiment_frame(sweep_seed: int, exp: Experiment) -> pd.DataFrame:
         exp.objects, exp.scales, exp.controllers, exp.step_sizes_mm,
         exp.orientations_deg or (None,), range(exp.trials),
     )  # fmt: skip
-    rows, draws = [], {}
+    rows, draws, cells = [], {}, {}
     labels = {spec: object_label(spec) for spec in exp.objects}  # one parse per object, not per row
+    names = {c: json.dumps(c) for c in exp.controllers}
     for spec, scale, controller, step, orientation, trial in trials:
         label = labels[spec]
-        identity = (sweep_seed, exp.id, label, scale, step, orientation, trial)
+        cell = (label, scale, step, orientation)
+        if cell not in cells:  # the identity's JSON but the trial, once per cell
+            cells[cell] = _json_items([sweep_seed, exp.id, *cell])
+        identity = f"{cells[cell]},{trial}"  # (sweep_seed, exp.id, label, ..., trial)
         if identity not in draws:  # the other controller's twin: same pose
-            draws[identity] = _draw_pose(exp, _digest(["pose", *identity]))
-        seed = int.from_bytes(_digest(["trial", *identity, controller])[:8], "little") >> 1
+            draws[identity] = _draw_pose(exp, _digest(f'"pose",{identity}'))
+        seed = int.from_bytes(_digest(f'"trial",{identity},{names[controller]}')[:8], "little") >> 1
         angle = math.nan if orientation is None else orientation
         perturb, *pose = draws[identity]
         rows.append((exp.id, label, spec, scale, controller, step, angle, perturb, trial, seed,
@@ -334,9 +338,16 @@ def _experiment_frame(sweep_seed: int, exp: Experiment) -> pd.DataFrame:
     return frame
 
 
-def _digest(parts: list) -> bytes:
-    """SHA-256 of a JSON list: stable across runs, platforms and Python versions."""
-    return hashlib.sha256(json.dumps(parts, separators=(",", ":")).encode()).digest()
+def _digest(items: str) -> bytes:
+    """SHA-256 of the JSON list of `items` (`_json_items`): stable across runs, platforms
+    and Python versions."""
+    return hashlib.sha256(f"[{items}]".encode()).digest()
+
+
+def _json_items(parts: list) -> str:
+    """The items of `json.dumps(parts)`, compact, without the brackets: joined by commas,
+    they and their list's brackets are `json.dumps` of the joined list."""
+    return json.dumps(parts, separators=(",", ":"))[1:-1]
 
 
 def _draw_pose(exp: Experiment, digest: bytes) -> tuple[float, ...]:
@@ -345,13 +356,23 @@ def _draw_pose(exp: Experiment, digest: bytes) -> tuple[float, ...]:
     For pose = "orientation" the quaternion is left NaN: `_experiment_frame` computes all of
     an experiment's rotations about y in one scipy call.
     """
-    rng = np.random.default_rng(int.from_bytes(digest[:16], "little"))
+    seed = int.from_bytes(digest[:16], "little")
     if exp.pose == "orientation":
-        perturb = float(rng.uniform(-exp.perturb_deg, exp.perturb_deg))
+        perturb = _uniform(seed, -exp.perturb_deg, exp.perturb_deg)
         return (perturb, 0.0, 0.0, 0.0) + (math.nan,) * 4
+    rng = np.random.default_rng(seed)
     position = rng.normal(0.0, metres(exp.position_sd_mm), size=3)
     x, y, z, w = Rotation.random(None, rng).as_quat(canonical=True)  # scipy is xyzw
     return (math.nan, *map(float, position), float(w), float(x), float(y), float(z))
+
+
+def _uniform(seed: int, low: float, high: float) -> float:
+    """`np.random.default_rng(seed).uniform(low, high)`, without the Generator: its
+    bit generator's first double (PCG64's 53 high bits) scaled as `uniform` scales it.
+    A Generator made and called for each trial was half the time of a sweep's expansion
+    (89 µs a trial against 44)."""
+    raw = int(np.random.PCG64(seed).random_raw())
+    return low + (high - low) * ((raw >> 11) * (1.0 / 9007199254740992.0))
 
 
 # --------------------------------------------------------------------------- checks

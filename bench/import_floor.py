@@ -4,7 +4,8 @@ needs before its first trial, before hgjax does anything.
 Each line is a fresh process running one statement, `--repeats` times, the lines taking
 turns; printed: the median wall (spawn to exit, from outside) and CPU time (user +
 system), and the load average (1 min) before and after. `import jax` brings NumPy and
-ml_dtypes; `hgjax.host.warm` is all a warm start imports before it dispatches.
+ml_dtypes; `hgjax.host.warm` is all a warm start imports before it dispatches; the last line,
+what `hgjax run` imports before its first chunk when it starts cold.
 
 With `--beside DIR`, every statement also runs with DIR before the project on the path
 (say `pip install --no-deps --target DIR ml_dtypes==0.7.0`, the version hgjax's
@@ -32,6 +33,7 @@ STATEMENTS = {
     "jax": "import jax",
     "jax + devices": "import jax; jax.local_devices()",
     "hgjax.host.warm": "import hgjax.host.warm, jax; jax.local_devices()",
+    "hgjax run's modules": "import hgjax.host.warm, hgjax.host.sweep, hgjax.host.runner",
 }
 
 

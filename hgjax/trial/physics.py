@@ -31,14 +31,15 @@ Every function is for one trial and takes the model first; `model.physics` is th
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import mujoco
 
-with contextlib.redirect_stdout(io.StringIO()):  # MJX prints a line per missing optional backend
+if TYPE_CHECKING:
     from mujoco import mjx
 
 from hgjax.trial import kinematics
@@ -74,6 +75,20 @@ HOLD_TOLERANCE = 0.003
 it comes to rest unpushed (`hold`)."""
 
 
+@functools.cache
+def _mjx():
+    """MuJoCo MJX, imported at its first use: a run of geometric sensing never needs it,
+    and its import is a third of a second of every run's start."""
+    with contextlib.redirect_stdout(io.StringIO()):  # MJX prints a line per missing backend
+        from mujoco import mjx
+    return mjx
+
+
+def blank(phys: Physics) -> mjx.Data:
+    """MJX's data of the model before any step (`mjx.make_data`)."""
+    return _mjx().make_data(phys.model)
+
+
 class Physics(NamedTuple):
     """The MJX model of `scenes.physics.physics_model` and what a trial reads of it."""
 
@@ -105,7 +120,7 @@ def make_physics(mj_model: mujoco.MjModel) -> Physics:
         [mj_model.sensor_adr[name(mujoco.mjtObj.mjOBJ_SENSOR, s)] for s in names], jnp.int32
     )
     return Physics(
-        model=mjx.put_model(mj_model),
+        model=_mjx().put_model(mj_model),
         hand=hand,
         centre_site=jnp.asarray(centres, jnp.int32),
         hand_joint=jnp.asarray(
@@ -216,10 +231,10 @@ def rest(phys: Physics, pose: Pose, q) -> mjx.Data:
     """Data at rest, its kinematics done: the hand at q (nq,) with its servos' setpoints
     there, the object at its pose."""
     m = phys.model
-    d = mjx.make_data(m)
+    d = blank(phys)
     obj = jnp.concatenate([pose.pos, _mat_to_quat(pose.rot)]).astype(d.qpos.dtype)
     qpos = jax.lax.dynamic_update_slice(d.qpos.at[: q.shape[0]].set(q), obj, (phys.object_qpos,))
-    return mjx.kinematics(m, d.replace(qpos=qpos, ctrl=q.astype(d.ctrl.dtype)))
+    return _mjx().kinematics(m, d.replace(qpos=qpos, ctrl=q.astype(d.ctrl.dtype)))
 
 
 def _in_place(phys: Physics, d: mjx.Data, held: mjx.Data, free=False) -> mjx.Data:
@@ -236,7 +251,7 @@ def _in_place(phys: Physics, d: mjx.Data, held: mjx.Data, free=False) -> mjx.Dat
 def step(phys: Physics, d: mjx.Data, held: mjx.Data) -> mjx.Data:
     """One `mjx.step` of d with the object first put back where `held` has it, at rest:
     how the search holds the object in place."""
-    return mjx.step(phys.model, _in_place(phys, d, held))
+    return _mjx().step(phys.model, _in_place(phys, d, held))
 
 
 def _press(phys: Physics, d: mjx.Data, direction, force):
@@ -331,7 +346,7 @@ def run(phys: Physics, params: ControllerParams, d0: mjx.Data, plan: Plan) -> _M
         d, i, touched, settled, press, path = c
         ctrl = jnp.where(dofs(move & ~touched), setpoint(i), press)
         before = d.site_xpos[phys.centre_site]
-        d = mjx.step(phys.model, _in_place(phys, d.replace(ctrl=ctrl), d0, plan.free))
+        d = _mjx().step(phys.model, _in_place(phys, d.replace(ctrl=ctrl), d0, plan.free))
         force, _ = _load(phys, d)
         magnitude = jnp.linalg.norm(force, axis=-1)
         new = move & ~touched & (i >= guard_at) & (magnitude > TOUCH_FORCE)

@@ -13,7 +13,7 @@ objects and controllers.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -26,6 +26,9 @@ from hgjax.trial.machine import Fingers, Phase
 from hgjax.trial.model import Model
 from hgjax.trial.params import ControllerParams
 from hgjax.trial.probe import Contact, Pose
+
+if TYPE_CHECKING:
+    from mujoco import mjx
 
 HISTORY = 16
 """Probes of contact history kept to tell a settled search from cycling at timeout."""
@@ -398,7 +401,7 @@ class _Physics(NamedTuple):
 
     s: Trial
     stage: jnp.ndarray  # () int32 the next motion's stage (FIRST … END)
-    squeezed: physics.mjx.Data  # the hold's squeeze, the object let go (after SETTLE)
+    squeezed: mjx.Data  # the hold's squeeze, the object let go (after SETTLE)
     held: jnp.ndarray  # () bool no push has moved the object past the tolerance yet
     rest: jnp.ndarray  # (3,) m where the object came to rest released unpushed (PUSH's)
 
@@ -424,7 +427,7 @@ def _physics_start(model: Model, params: ControllerParams, inputs: TrialInputs):
     opening = physics.opening(phys)
     fixed = _Fixed(pose, key, first_key, opening, physics.open_clear(model, params, pose))
     k = opening.x.shape[0]
-    blank = physics.mjx.make_data(phys.model)
+    blank = physics.blank(phys)
     real = jnp.result_type(opening.x, blank.site_xpos)
     none = probe.Touch(
         ok=jnp.zeros(k, bool),

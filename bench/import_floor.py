@@ -40,8 +40,8 @@ STATEMENTS = {
 def once(statement: str, path: str) -> tuple[float, float]:
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
-    subprocess.run(
-        [sys.executable, "-c", statement],
+    subprocess.run(  # -P: the path is PYTHONPATH's alone, not the working directory first
+        [sys.executable, "-P", "-c", statement],
         check=True,
         env={**os.environ, "PYTHONPATH": path},
         cwd=ROOT,

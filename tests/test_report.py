@@ -96,17 +96,20 @@ def test_pngs_are_real(report_dir):
         assert 15_000 < len(data) < 2_000_000, (name, len(data))
 
 
-def test_a_report_drawn_in_workers_is_the_same_files(report_dir, tmp_path):
-    """`hgjax run` draws the figures in its workers, a share each, beside the statistics;
+@pytest.mark.parametrize("processes", [2, "many"])
+def test_a_report_drawn_in_workers_is_the_same_files(report_dir, tmp_path, processes):
+    """`hgjax run` draws the figures in its workers, a share each, beside the statistics
+    (on a host of `REPORT_CORES` or more, the experiments' statistics in them too);
     every file must be the one `write_report` alone writes, byte for byte."""
-    from hgjax.host.workers import Workers
+    from hgjax.host.workers import REPORT_CORES, Workers
 
     run, _ = report_dir
     other = tmp_path / "run"
     other.mkdir()
     for name in ("trials.parquet", "run.json", "sweep.toml"):
         (other / name).write_bytes((run / name).read_bytes())
-    with Workers(["hgjax.analysis.figures"], 2) as workers:
+    n = REPORT_CORES if processes == "many" else processes
+    with Workers(["hgjax.analysis.figures", "hgjax.analysis.stats"], n) as workers:
         pids = {workers.submit(os.getpid).result() for _ in range(4)}
         write_report(other, workers)
     assert os.getpid() not in pids

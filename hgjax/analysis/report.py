@@ -36,7 +36,7 @@ from hgjax.analysis.stats import (
 from hgjax.analysis.study import STUDY_EFFECTS, study_rows, verdict_counts
 from hgjax.errors import UserError
 from hgjax.files import atomic_write
-from hgjax.host.workers import ONE_THREAD, Workers
+from hgjax.host.workers import ONE_THREAD, REPORT_CORES, Workers
 from hgjax.names import CONVEX, SWITCHING, controller_label
 
 NUMERIC_COLUMNS = ("scale", "step_size_mm", "orientation_deg", "time_s", "n_probes")
@@ -48,11 +48,12 @@ def write_report(run_dir: str | os.PathLike, workers: Workers | None = None) -> 
     With `workers` (`hgjax.host.workers.picture_workers`, which `hgjax run` starts before
     its trials for the typical trials' pictures, so they are up and warm by now), the
     figures are drawn in them, a share each (`figures.shares`), while this process
-    computes the statistics; without, one job after another here (`hgjax report`, and
-    `hgjax run --no-pictures` on fewer cores than `workers.REPORT_CORES`: workers
-    started for the report alone cost more than they save on a small machine,
-    PERFORMANCE.md v9 and v19). The files are the same, byte for
-    byte, either way.
+    computes the statistics; with at least `REPORT_CORES` workers (a GPU's host), each
+    experiment's statistics are computed in them too. Without, one job after another
+    here (`hgjax report`, and `hgjax run --no-pictures` on fewer cores than
+    `REPORT_CORES`: workers started for the report alone cost more than they save on a
+    small machine, PERFORMANCE.md v9 and v19). The files are the same, byte for byte,
+    either way.
 
     Args:
         run_dir: a run directory holding `trials.parquet` (and optionally `run.json`
@@ -71,16 +72,25 @@ def write_report(run_dir: str | os.PathLike, workers: Workers | None = None) -> 
         df = load_trials(run)
     experiments = by_experiment(df)
     jobs = figure_jobs(df, run)
-    drawing = []
+    drawing, computing = [], {}
+    if workers is not None and workers.processes >= REPORT_CORES:
+        # Cores to spare (a GPU's host): each experiment's statistics in a worker too,
+        # the largest first, ahead of the figures.
+        with profile.part("report/statistics"):
+            largest = sorted(experiments, key=lambda e: -len(experiments[e]))
+            computing = {e: workers.submit(experiment_stats, experiments[e]) for e in largest}
     if workers is not None:
         with profile.part("report/figures"):
             drawing = [workers.submit(draw_all, share) for share in shares(jobs, workers.processes)]
     # One BLAS thread: threaded LAPACK changes the ANOVAs' last digits with the number
-    # of cores, and one thread gives the same files on every machine.
+    # of cores, and one thread gives the same files on every machine (a worker has one).
     with profile.part("report/statistics"), threadpool_limits(ONE_THREAD):
-        stats = {e: experiment_stats(g) for e, g in experiments.items()}
         study = study_rows(df)
         summary = summary_table(df)
+        stats = {
+            e: computing[e].result() if computing else experiment_stats(g)
+            for e, g in experiments.items()
+        }
     if workers is None:
         with profile.part("report/figures"):
             draw_all(jobs)

@@ -85,14 +85,22 @@ def picture_workers() -> Workers | None:
     cores; None (both drawn one after another, in the caller) on a machine of fewer than
     `MIN_CORES`. For the report alone, `report_workers`."""
     cores = os.cpu_count() or 1
-    return Workers(["hgjax.seeing"], cores) if cores >= MIN_CORES else None
+    return Workers(["hgjax.seeing", *_statistics(cores)], cores) if cores >= MIN_CORES else None
 
 
 def report_workers() -> Workers | None:
     """`Workers` for the report's figures alone (`hgjax run --no-pictures`), as many as
     the cores, on a machine of at least `REPORT_CORES`; else None (drawn in the caller)."""
     cores = os.cpu_count() or 1
-    return Workers(["hgjax.analysis.figures"], cores) if cores >= REPORT_CORES else None
+    modules = ["hgjax.analysis.figures", *_statistics(cores)]
+    return Workers(modules, cores) if cores >= REPORT_CORES else None
+
+
+def _statistics(cores: int) -> list[str]:
+    """The statistics' modules, for workers of a machine of `cores` that computes the
+    report's statistics in them (`write_report`: at least `REPORT_CORES`), so that they
+    import SciPy's and statsmodels' once, in their server, beside the trials."""
+    return ["hgjax.analysis.stats"] if cores >= REPORT_CORES else []
 
 
 def one_thread() -> None:

@@ -34,7 +34,7 @@ from hgjax.host import checks, program, runner
 from hgjax.host.columns import controller_names, object_keys, result_columns, trial_inputs
 from hgjax.host.sweep import expand, load_sweep, metres
 from hgjax.host.workers import one_thread
-from hgjax.trial import geometry
+from hgjax.trial import geometry, rollout
 from hgjax.trial.kinematics import make_hand
 from hgjax.trial.model import Model
 from scenes.scene import build_scene
@@ -203,7 +203,8 @@ def pool_lanes(devices, n: int) -> int:
     """The pool width in all that the runner's policy gives `n` trials on `devices`
     (`program.pool_width`, for each device), also where the runner would step so few
     as one batch: the bench shows the pool anyway."""
-    return max(1, program.pool_width(devices[0].platform, n, len(devices))) * len(devices)
+    per = program.pool_width(devices[0].platform, n, len(devices))
+    return max(rollout.WIDTH, per) * len(devices)
 
 
 @dataclasses.dataclass

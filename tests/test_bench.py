@@ -11,24 +11,27 @@ import pandas as pd
 from hgjax import bench
 from hgjax.host import program
 from hgjax.host.program import default_lanes
+from hgjax.trial import rollout
 
 
 def test_the_bench_runs_every_cpu_path_on_the_same_trials(tmp_path, capsys):
-    """Two real trials through every CPU path: each row runs both and says so; the
+    """Three real trials through every CPU path: each row runs them all and says so; the
     references have no compile; the serial code on every core is the serial code, and
-    hgjax's two CPU programs (one batch, the lane pool) end each trial alike."""
+    hgjax's two CPU programs (one batch, the lane pool of `rollout.WIDTH` lanes) end
+    each trial alike."""
     out = tmp_path / "bench.json"
     args = argparse.Namespace(
-        quick=False, trials=2, scaling=False, json=str(out), physics=False, study=False
+        quick=False, trials=3, scaling=False, json=str(out), physics=False, study=False
     )
     assert bench.main(args) == 0
     paths = json.loads(out.read_text())["paths"]
     names = [p["path"] for p in paths]
     assert names[0] == "serial NumPy + MuJoCo C (1 core)"
     assert names[1].startswith("same, multiprocessing")
-    assert names[2:4] == ["hgjax, CPU (1 device), one batch", "hgjax, CPU (1 device), 1-lane pool"]
+    pool = f"hgjax, CPU (1 device), {rollout.WIDTH}-lane pool"
+    assert names[2:4] == ["hgjax, CPU (1 device), one batch", pool]
     for p in paths:
-        assert p["trials"] == 2 and p["trials_per_s"] > 0 and p["probes_per_s"] > 0
+        assert p["trials"] == 3 and p["trials_per_s"] > 0 and p["probes_per_s"] > 0
         assert (p["compile_s"] is None) == (p["platform"] is None)
     assert [p["agreement"] for p in paths[:2]] == [1.0, 1.0]
     assert paths[2]["agreement"] == paths[3]["agreement"]
@@ -152,7 +155,7 @@ def test_the_gpu_rows_run_the_pool_with_each_cast_side_by_side(monkeypatch, caps
     )
     assert bench.main(args) == 0
     lanes = bench.pool_lanes([gpu], 4)
-    assert lanes == 1  # 4 trials: the pool's width, where the runner would step one batch
+    assert lanes == rollout.WIDTH  # 4 trials: the narrowest pool, where the runner steps a batch
     assert calls[2:] == [("gpu", lanes, default), ("gpu", lanes, not default), ("gpu", None, None)]
     out = capsys.readouterr().out
     other = bench.CAST_NAMES[not default]

@@ -220,3 +220,25 @@ def test_lane_pool_casts_and_reaches_at_two_sites_whatever_a_lanes_stage(model, 
     inputs = _inputs(_poses(3, 4), np.full(4, 0.004), np.arange(4) % 2 == 1, 0)
     jax.jit(lambda m, p, i: pool.pool(m, p, i, lanes=2, segment=3)).trace(model, PARAMS, inputs)
     assert calls == {"cast": 2, "ik": 2}
+
+
+def test_a_replay_ends_as_its_batch_did():
+    """`rollout.traced` replays one trial as lane 0 of `rollout.WIDTH` copies: a program
+    of one trial alone (a batch axis of one, which XLA drops) rounds otherwise, and on an
+    AVX2 CPU the study's concave-cube trial 8799 then ended TIMEOUT_CYCLING where its
+    batch ended TIMEOUT_EQUILIBRIUM. Each replay here ends as its trial in one batch of
+    both, to the bit."""
+    from hgjax.bench import EXPERIMENT, PAPER, concave_cube_trials
+    from hgjax.host import columns, program
+    from hgjax.host.sweep import load_sweep
+
+    rows = concave_cube_trials(2)  # trials 6000 and 8799, the experiment's first and last
+    keys = columns.object_keys(rows)
+    model = program.make_model(jax.devices("cpu")[:1], [build_scene(*k) for k in keys])
+    params = next(e for e in load_sweep(PAPER).experiments if e.id == EXPERIMENT).params()
+    whole = jax.jit(rollout.batch)(model, params, columns.trial_inputs(rows, len(rows), keys))
+    for i, tid in enumerate(rows["trial_id"]):
+        one = columns.one_trial(rows.loc[rows["trial_id"] == tid], keys)
+        res, _ = rollout.traced(model, params, one, probes=rollout.max_probes(params))
+        assert int(res.outcome) == int(whole.outcome[i]), tid
+        np.testing.assert_array_equal(np.asarray(res.x), np.asarray(whole.x[i]))

@@ -270,15 +270,11 @@ def _run_cli(args, env=None, timeout=400):
 
 @pytest.mark.parametrize("devices, chunk", [(2, 6), (4, 12)])
 def test_sharding_over_devices_changes_no_trial(runs, tmp_path, devices, chunk):
-    """Each device steps its share of a chunk on a lane of its own: the program of one
-    lane on one device, so every trial ends as it does there, to the bit. The last chunk
-    (4 of 16 trials) is mostly padding: a device's share may be part real or none.
-
-    The reference is one device's one lane, not its default width: XLA:CPU compiles a
-    lane pool of one lane to other code than one of several, whose float32 roundings
-    differ in the last bit, and a search can amplify that (on the concave cube, one of
-    these trials timed out at one width and was done at the other; mujoco-mjx 4.1.0,
-    jax 0.10.2). Widths are compared in `test_a_lane_pool_changes_no_outcome`."""
+    """Each device steps its share of a chunk on the narrowest pool (`rollout.WIDTH`
+    lanes): the program of that pool on one device, so every trial ends as it does
+    there, to the bit. The last chunk (4 of 16 trials) is mostly padding: a device's
+    share may be part real or none. Widths are compared in
+    `test_a_lane_pool_changes_no_outcome`."""
     sweep, _, _ = runs
     a = run_sweep(
         sweep, tmp_path / "one_lane", chunk_size=chunk, lanes=1, progress=False, report=False

@@ -557,9 +557,26 @@ def trace(model: Model, params: ControllerParams, inputs: TrialInputs, probes: i
     return finish(model, params, inputs, s), Record(*rec)
 
 
-traced = jax.jit(trace, static_argnames="probes")
-"""`trace`, jitted once for the process: each record length and model's shapes compile
-once, whoever replays (a run's pictures and records, `hgjax show`, `simulate_trial`)."""
+WIDTH = 2
+"""Trials a compiled trial program steps side by side, at least (the lane pool's lanes
+on a device, a batch, a replay). XLA drops a batch axis of one, and the program it then
+compiles rounds some floats otherwise: on an AVX2 CPU the study's concave-cube trial
+8799 ended TIMEOUT_CYCLING alone or on a 1-lane pool and TIMEOUT_EQUILIBRIUM in batches
+and pools of 2 to 12 (PERFORMANCE.md v25)."""
+
+
+def _trace_among_copies(model: Model, params: ControllerParams, inputs: TrialInputs, probes: int):
+    """`trace` of one trial as lane 0 of `WIDTH` copies of it, so that it rounds as the
+    trial did in its run's batch."""
+    copies = jax.tree.map(lambda a: jnp.stack([a] * WIDTH), inputs)
+    both = jax.vmap(lambda i: trace(model, params, i, probes))(copies)
+    return jax.tree.map(lambda a: a[0], both)
+
+
+traced = jax.jit(_trace_among_copies, static_argnames="probes")
+"""`trace` as its run's batch ran it (`WIDTH`), jitted once for the process: each record
+length and model's shapes compile once, whoever replays (a run's pictures and records,
+`hgjax show`, `simulate_trial`)."""
 
 
 def _recorded(snap, advance, s0: Trial, steps: int):

@@ -30,6 +30,12 @@ from hgjax.trial.probe import Contact, Pose
 if TYPE_CHECKING:
     from mujoco import mjx
 
+WIDTH = 2
+"""Trials a compiled trial program steps side by side, at least (the lane pool's lanes
+on a device, a batch, a replay). XLA drops a batch axis of one, and the program it then
+compiles rounds some floats otherwise: on an AVX2 CPU the study's concave-cube trial
+8799 ended TIMEOUT_CYCLING alone or on a 1-lane pool, and TIMEOUT_EQUILIBRIUM in a
+batch of 12 and on pools of 2, 3 and 5 lanes (PERFORMANCE.md v25)."""
 HISTORY = 16
 """Probes of contact history kept to tell a settled search from cycling at timeout."""
 SETTLED_STEPS = 1.0
@@ -555,14 +561,6 @@ def trace(model: Model, params: ControllerParams, inputs: TrialInputs, probes: i
         s, rec = _recorded(snap, advance, fresh(model, params, inputs), probes + 2)
         rec = [a[2:] for a in rec]
     return finish(model, params, inputs, s), Record(*rec)
-
-
-WIDTH = 2
-"""Trials a compiled trial program steps side by side, at least (the lane pool's lanes
-on a device, a batch, a replay). XLA drops a batch axis of one, and the program it then
-compiles rounds some floats otherwise: on an AVX2 CPU the study's concave-cube trial
-8799 ended TIMEOUT_CYCLING alone or on a 1-lane pool and TIMEOUT_EQUILIBRIUM in batches
-and pools of 2 to 12 (PERFORMANCE.md v25)."""
 
 
 def _trace_among_copies(model: Model, params: ControllerParams, inputs: TrialInputs, probes: int):

@@ -103,9 +103,9 @@ def default_chunk(devices) -> int:
 
 def chunk_size(devices, wanted: int | None, trials: int) -> int:
     """Trials per chunk: `wanted` (else `default_chunk`), at most the sweep's, rounded up
-    to a multiple of the devices, and at least `rollout.WIDTH` a device (padding)."""
+    to a multiple of the devices."""
     size = min(wanted or default_chunk(devices), trials)
-    return max(-(-size // len(devices)), rollout.WIDTH) * len(devices)
+    return -(-size // len(devices)) * len(devices)
 
 
 enable_compilation_cache = program_cache.enable_compilation_cache
@@ -127,7 +127,7 @@ def batch_function(devices: list, lanes: int | None = None):
         def fn(model, params, inputs, count):
             return rollout.batch(model, params, inputs)
     else:
-        width = max(rollout.WIDTH, lanes // len(devices))
+        width = max(1, lanes // len(devices))
 
         def fn(model, params, inputs, count):
             return pool.pool(model, params, inputs, width, count=count)

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 from hgjax.names import Outcome
 from hgjax.trial.model import Model
 from hgjax.trial.params import ControllerParams
-from hgjax.trial.rollout import Result, Trial, TrialInputs, finish, fresh, running, step
+from hgjax.trial.rollout import WIDTH, Result, Trial, TrialInputs, finish, fresh, running, step
 
 SEGMENT = 16
 """Probes a `pool` steps between looks at which lanes are free."""
@@ -53,6 +53,7 @@ def pool(
     `count`, the rest being padding that fills a compiled size. Their rows of the result
     are zeros.
     """
+    lanes = max(lanes, WIDTH)  # a narrower program rounds otherwise (`rollout.WIDTH`)
     n = inputs.step_size.shape[0]
     count = jnp.int32(n) if count is None else jnp.clip(count, 0, n).astype(jnp.int32)
     advance = jax.vmap(lambda i, s: step(model, params, i, s))

@@ -523,10 +523,21 @@ def _batch_physics(model: Model, params: ControllerParams, inputs: TrialInputs) 
 
 
 def batch(model: Model, params: ControllerParams, inputs: TrialInputs) -> Result:
-    """`simulate` over a batch of trials (leading axis of `inputs`)."""
+    """`simulate` over a batch of trials (leading axis of `inputs`), on at least `WIDTH`
+    lanes (`at_width`)."""
     if model.sensing == "physics":
-        return _batch_physics(model, params, inputs)
-    return jax.vmap(simulate, in_axes=(None, None, 0))(model, params, inputs)
+        return at_width(lambda i: _batch_physics(model, params, i), inputs)
+    return at_width(jax.vmap(lambda i: simulate(model, params, i)), inputs)
+
+
+def at_width(run, inputs: TrialInputs):
+    """`run(inputs)` (a function over a batch: its leading axis), a batch of fewer than
+    `WIDTH` trials padded with copies of its first, and the copies' results dropped."""
+    n = jax.tree.leaves(inputs)[0].shape[0]
+    if n >= WIDTH:
+        return run(inputs)
+    fill = lambda a: jnp.concatenate([a, jnp.repeat(a[:1], WIDTH - n, axis=0)])  # noqa: E731
+    return jax.tree.map(lambda a: a[:n], run(jax.tree.map(fill, inputs)))
 
 
 class Record(NamedTuple):
@@ -563,15 +574,15 @@ def trace(model: Model, params: ControllerParams, inputs: TrialInputs, probes: i
     return finish(model, params, inputs, s), Record(*rec)
 
 
-def _trace_among_copies(model: Model, params: ControllerParams, inputs: TrialInputs, probes: int):
-    """`trace` of one trial as lane 0 of `WIDTH` copies of it, so that it rounds as the
-    trial did in its run's batch."""
-    copies = jax.tree.map(lambda a: jnp.stack([a] * WIDTH), inputs)
-    both = jax.vmap(lambda i: trace(model, params, i, probes))(copies)
-    return jax.tree.map(lambda a: a[0], both)
+def _trace_in_batch(model: Model, params: ControllerParams, inputs: TrialInputs, probes: int):
+    """`trace` of one trial as a batch of one (`at_width`), so that it rounds as the trial
+    did in its run's batch."""
+    one = jax.tree.map(lambda a: a[None], inputs)
+    out = at_width(jax.vmap(lambda i: trace(model, params, i, probes)), one)
+    return jax.tree.map(lambda a: a[0], out)
 
 
-traced = jax.jit(_trace_among_copies, static_argnames="probes")
+traced = jax.jit(_trace_in_batch, static_argnames="probes")
 """`trace` as its run's batch ran it (`WIDTH`), jitted once for the process: each record
 length and model's shapes compile once, whoever replays (a run's pictures and records,
 `hgjax show`, `simulate_trial`)."""

@@ -41,7 +41,8 @@ def measure(lanes: int, cast: str, trials: int | None) -> dict:
     table, wall, compile_s, peak = bench.run_hgjax(
         rows, [device], lanes=lanes, clusters=cast == "clustered"
     )
-    outcomes = "".join(f"{o}:{n};" for o, n in zip(table["outcome"], table["n_probes"]))
+    pairs = zip(table["outcome"], table["n_probes"], strict=True)
+    outcomes = "".join(f"{o}:{n};" for o, n in pairs)
     return {
         "device": device.device_kind,
         "trials": len(rows),
@@ -89,9 +90,13 @@ def main() -> None:
         for spec in args.variants:
             r = run(spec, args.trials)
             got[spec].append(r)
-            text = r if isinstance(r, str) else (
-                f"{r['trials_per_s']:8.0f} trials/s, compile {r['compile_s']:.1f} s on "
-                f"{r['device']} ({r['trials']} trials, outcomes {r['outcomes']})"
+            text = (
+                r
+                if isinstance(r, str)
+                else (
+                    f"{r['trials_per_s']:8.0f} trials/s, compile {r['compile_s']:.1f} s on "
+                    f"{r['device']} ({r['trials']} trials, outcomes {r['outcomes']})"
+                )
             )
             print(f"{spec}: {text}", flush=True)
     print()

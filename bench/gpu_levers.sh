@@ -1,19 +1,34 @@
 #!/usr/bin/env bash
-# The levers on a GPU's study, in one device call (about 5 minutes on one H100): the
-# study cold under XLA:GPU compile flags (`gpu_cold.sh`, --no-pictures), then every
-# trial of the study on the lane pool under widths, casts and flags
-# (`gpu_variants.py`). Run from the repository root with the wheels in .whl/
-# (bench/gpu_setup.sh); results in $OUT, the two short tables last.
+# The levers on a GPU's study, in one device call: the study cold under each variant of
+# COLD (`gpu_cold.sh`, --no-pictures, ROUNDS rounds), with PICTURES=1 once more as a
+# user runs it (the pictures drawn), then every trial of the study on the lane pool under
+# each variant of TRIALS (`gpu_variants.py`, REPEAT rounds), and with BENCH=1 `hgjax
+# bench --study`. COLD and TRIALS are ';'-separated variants, e.g.
+#   COLD='new .;old ../old' TRIALS='base 3700 brute;wide 7400 brute' PICTURES=1 BENCH=1 \
+#     bash bench/gpu_levers.sh
+# (the defaults are the first call's, PERFORMANCE.md v26). Run from the repository root
+# with the wheels in .whl/ (bench/gpu_setup.sh); results in $OUT, short tables last.
 set -uo pipefail
+here=$(dirname "$0")
 OUT=${OUT:-/tmp/hgjax-gpu}
-source "$(dirname "$0")/gpu_setup.sh"
+source "$here/gpu_setup.sh"
 GRAPHS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL
-ARGS=--no-pictures ROUNDS=${ROUNDS:-2} timeout 200 bash "$(dirname "$0")/gpu_cold.sh" \
-  'base .' \
-  'llvm-parallel . XLA_FLAGS=--xla_gpu_enable_llvm_module_compilation_parallelism=true' \
-  'autotune-0 . XLA_FLAGS=--xla_gpu_autotune_level=0' > "$OUT/cold_table.txt" 2>&1
-timeout 300 python3 "$(dirname "$0")/gpu_variants.py" --repeat "${REPEAT:-2}" \
-  'base 3700 brute' 'clustered 3700 clustered' 'clustered-7400 7400 clustered' \
-  'clustered-1850 1850 clustered' "graphs 3700 brute $GRAPHS" \
-  "clustered-graphs 3700 clustered $GRAPHS" > "$OUT/variants.txt" 2>&1
-cat "$OUT/gpu.txt"; tail -7 "$OUT/cold_table.txt"; tail -7 "$OUT/variants.txt"
+IFS=';' read -ra cold <<< "${COLD:-base .;llvm-parallel . XLA_FLAGS=--xla_gpu_enable_llvm_module_compilation_parallelism=true;autotune-0 . XLA_FLAGS=--xla_gpu_autotune_level=0}"
+IFS=';' read -ra trials <<< "${TRIALS:-base 3700 brute;clustered 3700 clustered;clustered-7400 7400 clustered;clustered-1850 1850 clustered;graphs 3700 brute $GRAPHS;clustered-graphs 3700 clustered $GRAPHS}"
+ARGS=--no-pictures ROUNDS=${ROUNDS:-2} timeout 200 bash "$here/gpu_cold.sh" "${cold[@]}" \
+  > "$OUT/cold_table.txt" 2>&1
+if [ -n "${PICTURES:-}" ]; then
+  ARGS= ROUNDS=1 timeout 60 bash "$here/gpu_cold.sh" "pictures ${cold[0]#* }" \
+    > "$OUT/cold_pictures.txt" 2>&1
+fi
+timeout 240 python3 "$here/gpu_variants.py" --repeat "${REPEAT:-2}" "${trials[@]}" \
+  > "$OUT/variants.txt" 2>&1
+if [ -n "${BENCH:-}" ]; then
+  timeout 200 python3 -m hgjax.cli bench --study --json "$OUT/bench-study.json" \
+    > "$OUT/bench-study.txt" 2>&1
+fi
+cat "$OUT/gpu.txt"; grep -A20 '^variant' "$OUT/cold_table.txt"
+[ -n "${PICTURES:-}" ] && tail -2 "$OUT/cold_pictures.txt"
+sed -n '/^$/,$p' "$OUT/variants.txt"
+[ -n "${BENCH:-}" ] && sed -n '/^path/,/^$/p' "$OUT/bench-study.txt"
+exit 0

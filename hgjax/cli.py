@@ -158,6 +158,7 @@ def cmd_run(args) -> int:
             started=started,
             beside=_prepare_replays(sweep, replays) if pictures else None,
             workers=None if pictures else workers,
+            compiling=None if workers is None else workers.import_here,
         )
         if pictures:  # the typical trials' pictures first: the report links them
             _pictures_and_report(out, sweep, workers, t_start, replays[0] if replays else None)
@@ -392,5 +393,17 @@ def main(argv=None) -> int:
         return 130
 
 
+def entry() -> None:
+    """The `hgjax` command: `main`, then out at once. Every file is written and closed
+    by then; what the interpreter would do next (tear down JAX's backends and every
+    module: 0.56 s of the quick sweep's 0.92 s from the end of `hgjax run` to its exit
+    on the 2-core CPU, PERFORMANCE.md v26) writes nothing, so the process skips it."""
+    code = main()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError):  # a reader gone (`hgjax ... | head`)
+            stream.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

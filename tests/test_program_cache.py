@@ -262,6 +262,7 @@ def test_the_key_parts_are_plain_data(base):
         "sources",
         "versions",
         "config",
+        "compiler_options",
         "backend",
         "lanes",
         "structure",
@@ -396,3 +397,16 @@ def test_no_warm_start_into_a_directory_with_finished_chunks(tmp_path):
     (tmp_path / "file").write_text("")
     assert warm.start(sweep, None, None, tmp_path / "file") is None
     assert warm.start(tmp_path / "absent.toml", None, None, tmp_path / "new") is None
+
+
+def test_the_gpu_compiler_options_are_xlas():
+    """The options a GPU's program compiles with name options this XLA has (an unknown
+    one fails the compile; the CPU compiler takes a GPU's options and ignores them);
+    other platforms get none."""
+    options = program_cache.compiler_options("gpu")
+    assert options and program_cache.compiler_options("cuda") == options
+    assert program_cache.compiler_options("cpu") is None
+    lowered = jax.jit(lambda x: x * 2).lower(np.float32(1))
+    assert float(lowered.compile(options)(np.float32(3))) == 6
+    with pytest.raises(Exception, match="no_such_option"):
+        lowered.compile({"xla_gpu_no_such_option": 0})

@@ -84,9 +84,11 @@ def test_a_lane_pool_changes_no_outcome(runs, tmp_path):
         ("cpu", 2, 2048, 64),
         ("cpu", 16, 16384, 512),
         ("gpu", 1, 1000, None),
-        ("gpu", 1, 2800, 700),
-        ("gpu", 1, 16384, 4096),
-        ("gpu", 2, 32768, 8192),
+        ("gpu", 1, 2800, 1400),
+        ("gpu", 1, 14800, 7400),
+        ("gpu", 1, 16384, 8192),
+        ("gpu", 1, 65536, 8192),
+        ("gpu", 2, 32768, 16384),
         ("tpu", 1, 16384, None),  # not measured: one batch
     ],
 )
@@ -109,12 +111,40 @@ def test_chunk_size_changes_no_trial(runs):
     assert ta["outcome"].notna().all() and ta[["time_s", "force_residual"]].notna().all().all()
 
 
+BACKEND_COMPILE = "/jax/core/compile/backend_compile_duration"
+
+
+def test_compiling_is_called_once_as_xla_compiles(runs, tmp_path):
+    """`run_sweep`'s `compiling` (the caller's imports beside the compile) runs once per
+    run, after the trace and before XLA's compile, however many chunks run: here a new
+    chunk size, whose program nobody kept."""
+    sweep, a, _ = runs
+    events, calls = [], []
+    listener = lambda event, *_, **__: events.append(event)  # noqa: E731
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        run_sweep(
+            sweep, tmp_path / "five", chunk_size=5, progress=False, report=False,
+            compiling=lambda: calls.append(BACKEND_COMPILE in events),
+        )  # fmt: skip
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+    assert calls == [False], calls  # once, and XLA had compiled nothing before it
+    assert BACKEND_COMPILE in events
+
+
 def test_a_rerun_loads_its_program_and_gives_the_same_bytes(runs, tmp_path):
     """The first run of chunks of 3 kept its program (`program_cache`); the same sweep
-    into a new directory loads it, untraced, and writes the very same table."""
+    into a new directory loads it, untraced, and writes the very same table (and calls
+    `compiling` once all the same)."""
     sweep, a, _ = runs
     assert json.loads((a / "run.json").read_text())["program_cached"] is False
-    again = run_sweep(sweep, tmp_path / "again", chunk_size=3, progress=False, report=False)
+    calls = []
+    again = run_sweep(
+        sweep, tmp_path / "again", chunk_size=3, progress=False, report=False,
+        compiling=lambda: calls.append(1),
+    )  # fmt: skip
+    assert calls == [1]
     assert json.loads((again / "run.json").read_text())["program_cached"] is True
     assert (again / "trials.parquet").read_bytes() == (a / "trials.parquet").read_bytes()
 
@@ -255,6 +285,19 @@ def test_bad_input_is_one_line_and_exit_2(args, needle):
     assert r.returncode == 2
     assert len(lines) == 1 and lines[0].startswith("hgjax: ") and needle in lines[0], r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_the_command_exits_at_once_with_its_output_written(tmp_path):
+    """`hgjax` leaves by `os._exit` (`cli.entry`): what it printed reaches a pipe whole
+    (the last line too, buffered until then), and its code is `main`'s."""
+    sweep = Path(__file__).resolve().parent.parent / "sweeps" / "paper.toml"
+    plan = [sys.executable, "-m", "hgjax.cli", "run", str(sweep), "--plan"]
+    r = subprocess.run(plan, capture_output=True, text=True)
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    assert r.stdout.splitlines()[-1].split()[:2] == ["total", "14800"], r.stdout
+    missing = [sys.executable, "-m", "hgjax.cli", "run", "no/such/sweep.toml", "--plan"]
+    r = subprocess.run(missing, capture_output=True, text=True)  # a UserError: main returns 2
+    assert r.returncode == 2 and r.stderr.startswith("hgjax: ") and r.stderr.count("\n") == 1
 
 
 def _run_cli(args, env=None, timeout=400):

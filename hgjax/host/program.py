@@ -29,19 +29,20 @@ from scenes.triangles import padded, stack
 DEFAULT_CHUNK = {"cpu": 1024, "gpu": 16384}
 """Trials per chunk and device when neither the sweep nor the command says: on a GPU a
 probe of 16,384 trials costs about 3 times one of 2,800 (H100), so bigger is faster."""
-POOL_LANES = {"cpu": (16, 32), "gpu": (512, 4096)}
-"""(fewest, most) lanes per device of the lane pool when the command does not say: a
-chunk gets one lane per `POOL_MIN_CHUNK` of its trials on each device, at most the most;
-with fewer lanes than the fewest it steps as one batch (so does a platform not listed).
-Measured (PERFORMANCE.md): on the 2-core CPU 32 lanes ran 144 concave-cube trials 2.0×
-faster than one batch (the pool compiles longer there, hence no pool below 16 lanes a
-device); with one CPU device per core (`hgjax.host.cores`) 32 lanes a device ran 2,048
-trials faster than 16, 48 or 64 (v20), as 32 did on one device for both cores (v17); on
-an H100, 16,384 trials on 4,096 lanes 1.27× and 2,800 on 933 lanes 1.09× faster than one
-batch. (One CPU device for all 16 cores of the H100's host ran 200 trials 2.2× faster
-as one batch than on 32 lanes, XLA spreading the batch over the cores: not the
-commands' default since v20, and not measured with a device per core.)"""
-POOL_MIN_CHUNK = 4
+POOL_LANES = {"cpu": (16, 32, 4), "gpu": (512, 8192, 2)}
+"""(fewest, most, trials a lane) of the lane pool on a device of each platform, when the
+command does not say: a chunk gets a lane for each `trials a lane` of its trials on each
+device, at most the most; with fewer lanes than the fewest it steps as one batch (so does
+a platform not listed). Measured (PERFORMANCE.md): on the 2-core CPU 32 lanes ran 144
+concave-cube trials 2.0× faster than one batch (the pool compiles longer there, hence no
+pool below 16 lanes a device); with one CPU device per core (`hgjax.host.cores`) 32
+lanes a device ran 2,048 trials faster than 16, 48 or 64 (v20), as 32 did on one device
+for both cores (v17). On an H100 the study's 14,800 trials ran 1.20× faster on 7,400
+lanes than on 3,700, and 1.42× faster than on 1,850 (v26, the clustered cast); 16,384
+trials on 4,096 lanes 1.27× and 2,800 on 933 lanes 1.09× faster than one batch. (One CPU
+device for all 16 cores of the H100's host ran 200 trials 2.2× faster as one batch than
+on 32 lanes, XLA spreading the batch over the cores: not the commands' default since
+v20, and not measured with a device per core.)"""
 CLUSTERED_PLATFORMS = ("cpu",)
 """Device platforms whose casts go through the clusters of triangles; elsewhere every ray
 tests every triangle. The clusters were measured on the CPU only (PERFORMANCE.md, v5);
@@ -76,15 +77,16 @@ def make_model(
     return model if controllers is None else model.with_controllers(controllers)
 
 
-def pool_bounds(platform: str) -> tuple[int, int]:
-    """`POOL_LANES` of a device of `platform`."""
-    return POOL_LANES.get(platform, (0, 0))
+def pool_bounds(platform: str) -> tuple[int, int, int]:
+    """`POOL_LANES` of a device of `platform`: (fewest, most, trials a lane)."""
+    return POOL_LANES.get(platform, (0, 0, 1))
 
 
 def pool_width(platform: str, chunk: int, devices: int = 1) -> int:
     """Lanes per device that a chunk of `chunk` trials on `devices` devices of `platform`
     would get from `POOL_LANES`, before the floor below which it steps as one batch."""
-    return min(pool_bounds(platform)[1], chunk // devices // POOL_MIN_CHUNK)
+    _, most, per_lane = pool_bounds(platform)
+    return min(most, chunk // devices // per_lane)
 
 
 def default_lanes(devices, chunk: int) -> int | None:
@@ -173,14 +175,26 @@ class Program:
       program the cache cannot key (a user's controller) is traced, lowered and compiled
       every time, as every program is without `disk` (`hgjax bench`, which measures the
       compile).
+    compiling: called as XLA's compile starts (or once the kept executable is loaded),
+      where this process then waits outside Python: work for threads beside it.
     `key` is its key in the cache (None: not kept). The executable runs over the flat
     leaves of (model, params, inputs, count) and returns the `rollout.Result`'s fields
     as a dict, which needs no serialisation of hgjax's types (`warm.start` loads it
     without importing the trial).
     """
 
-    def __init__(self, devices, model, params, inputs, lanes: int | None = None, disk: bool = True):
+    def __init__(
+        self,
+        devices,
+        model,
+        params,
+        inputs,
+        lanes: int | None = None,
+        disk: bool = True,
+        compiling=None,
+    ):
         t0 = time.perf_counter()
+        compiling = compiling or (lambda: None)
         self.size = inputs.step_size.shape[0]
         if lanes is not None and lanes >= self.size:
             lanes = None
@@ -196,18 +210,21 @@ class Program:
         self.cached = kept is not None
         if kept is not None:
             self.compiled = kept
+            compiling()
         else:
             with profile.part("trace"):
                 traced = flat.trace(*leaves)
             if self.key is None:
                 with profile.part("lower"):
                     lowered = traced.lower()
+                compiling()
                 with profile.part("compile"):
-                    self.compiled = lowered.compile()
+                    options = program_cache.compiler_options(devices[0].platform)
+                    self.compiled = lowered.compile(options)
             else:
                 with profile.part("lower"):  # export reuses the trace above
                     exported = program_cache.save(self.key, jax.export.export(flat)(*leaves))
-                self.compiled = program_cache.compile(exported, leaves, self.key)
+                self.compiled = program_cache.compile(exported, leaves, self.key, compiling)
         self.compile_s = time.perf_counter() - t0
 
     @classmethod

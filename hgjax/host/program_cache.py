@@ -160,6 +160,7 @@ def key_parts(devices, lanes: int | None, args) -> dict:
         "sources": sources_digest(),
         "versions": versions(PACKAGES),
         "config": config(),
+        "compiler_options": compiler_options(devices[0].platform),
         "backend": backend(devices),
         "lanes": lanes,
         "structure": structure(tree, sources),
@@ -180,6 +181,18 @@ def key(devices, lanes: int | None, args) -> str | None:
 def versions(packages) -> dict[str, str]:
     """The installed versions of `packages` (distribution names), and Python's."""
     return {name: _version(name) for name in packages} | {"python": sys.version}
+
+
+GPU_PLATFORMS = ("gpu", "cuda", "rocm")
+"""A GPU's platform as a device names it ("gpu") and as an export does (`cuda`, `rocm`)."""
+
+
+def compiler_options(platform: str) -> dict[str, int] | None:
+    """XLA's options for compiling a trial program on `platform` (a device's or an
+    export's name for it). On a GPU, no autotuning (`xla_gpu_autotune_level` 0): XLA
+    then takes its heuristics' kernels for the program's few dots at once; on an H100
+    the study compiled in 2.89 s against 3.23-3.40 and its trials ran as fast (v26)."""
+    return {"xla_gpu_autotune_level": 0} if platform in GPU_PLATFORMS else None
 
 
 def config() -> dict[str, str]:
@@ -273,14 +286,20 @@ def enable_compilation_cache() -> None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
-def compile(exported: jax.export.Exported, leaves, key: str | None = None) -> jax.stages.Compiled:
+def compile(
+    exported: jax.export.Exported, leaves, key: str | None = None, compiling=None
+) -> jax.stages.Compiled:
     """The executable of `exported` for flat arguments like `leaves`: the call around it
     lowered ("lower"), then XLA's compile ("compile"), which the compilation cache
     serves when it holds that program (`enable_compilation_cache`). With `key`, an
     executable XLA compiled here (not one the cache served) is kept under it for
-    `load_executable`."""
+    `load_executable`. XLA compiles with `compiler_options` for the export's platform;
+    `compiling`, if given, is called just before."""
     with profile.part("lower"):
         lowered = jax.jit(exported.call).trace(*leaves).lower()
+    options = compiler_options(exported.platforms[0])
+    if compiling is not None:
+        compiling()
     hits = []
 
     def heard(event: str, **kwargs) -> None:
@@ -290,7 +309,7 @@ def compile(exported: jax.export.Exported, leaves, key: str | None = None) -> ja
     jax.monitoring.register_event_listener(heard)
     try:
         with profile.part("compile"):
-            compiled = lowered.compile()
+            compiled = lowered.compile(options)
     finally:
         jax.monitoring.unregister_event_listener(heard)
     if key is not None and not hits:

@@ -41,6 +41,7 @@ def run_sweep(
     started: warm.Started | None = None,
     beside=None,
     workers=None,
+    compiling=None,
 ) -> Path:
     """Run every trial of `sweep` that `out` lacks, then write the table and report.
 
@@ -60,6 +61,9 @@ def run_sweep(
       beside: called once with the sweep's trials as the first trials start (their
         program compiled or loaded): work to do while they run.
       workers: `hgjax.host.workers.Workers` to draw the report's figures in, or None.
+      compiling: called once, as the first program's XLA compile starts (`Program`), or
+        as the first trials start where none is compiled: work for threads while this
+        process waits outside Python (`Workers.import_here`).
 
     Raises:
       UserError: the sweep cannot run (`checks`), or `out` holds another run.
@@ -102,6 +106,7 @@ def run_sweep(
         keep and _ids(mine[0][1]) == started.first and started.meta["batch"] == sizes[0]
     ):
         started = None  # begun from another run's arguments: run it again the long way
+    compiling = _once(compiling)
     compiled, models, padded = {}, {}, {}
     with _progress(sweep, sum(len(rows) for _, rows, _ in mine), progress) as bar:
         for i, (g, rows, params) in enumerate(mine):
@@ -111,6 +116,7 @@ def run_sweep(
                 compiled[g] = program.Program.started(started)
                 if beside is not None:
                     beside(trials)
+                compiling()
                 with profile.part("trials"):
                     res = program.result(started.outputs)
                 rundir.write_chunk(out, rows.assign(**columns.result_columns(res, len(rows))))
@@ -127,7 +133,9 @@ def run_sweep(
                 bar.set_postfix_str("compiling")
                 # The lane pool is measured for geometric sensing only: physics steps as one batch.
                 wide = None if coacd else lanes or program.default_lanes(devices, sizes[g])
-                compiled[g] = program.Program(devices, models[g], params, inputs, wide)
+                compiled[g] = program.Program(
+                    devices, models[g], params, inputs, wide, compiling=compiling
+                )
                 bar.set_postfix_str(f"compiled in {compiled[g].compile_s:.1f} s")
                 if len(compiled) == 1:
                     profile.mark("first trial")
@@ -137,6 +145,7 @@ def run_sweep(
                     kept = compiled[g].place(models[g], params, inputs, np.int32(len(rows)))
                     start_key = warm.key(sweep.text, chunk_size, lanes, devices)
                     warm.save(start_key, compiled[g], kept, models[g], _ids(rows), padded[g])
+            compiling()  # a kept program loaded: nothing compiled
             with profile.part("trials"):
                 res = compiled[g](models[g], params, inputs, len(rows))
             rundir.write_chunk(out, rows.assign(**columns.result_columns(res, len(rows))))
@@ -159,6 +168,17 @@ def run_sweep(
     if report:
         _report(out, t_start, info["compile_s"], len(trials), workers)
     return out
+
+
+def _once(fn):
+    """`fn` (or nothing, where None) the first time it is called, then nothing."""
+    pending = [fn] if fn is not None else []
+
+    def call() -> None:
+        if pending:
+            pending.pop()()
+
+    return call
 
 
 def laws_of(sweep: Sweep, names: list[str]):

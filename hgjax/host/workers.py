@@ -40,8 +40,8 @@ class Workers:
     """A pool of processes forked from a server that has imported `modules`.
 
     No worker pays those imports (MuJoCo, pandas and matplotlib for the pictures), and
-    the server's own import runs while the caller goes on; so
-    does the caller's, in a thread of its own. Each worker has `ONE_THREAD`, ignores
+    the server's own import runs while the caller goes on; the caller's own, once it
+    waits outside Python (`import_here`). Each worker has `ONE_THREAD`, ignores
     Ctrl-C (the caller gets it; `close` stops them) and exits with its caller, even one
     killed outright. As with any `multiprocessing` pool, each worker imports the
     caller's main module, which must run nothing on import (`if __name__ ==
@@ -57,9 +57,16 @@ class Workers:
         os.environ["HGJAX_CALLER_PID"] = str(os.getpid())  # orphan_exit.CALLER
         context.set_forkserver_preload(["hgjax.host.orphan_exit", *modules])
         self._pool = ProcessPoolExecutor(self.processes, mp_context=context, initializer=_start)
+        self.modules = list(modules)
         # The server now, in a thread: starting the workers waits for its imports.
         threading.Thread(target=self._launch, daemon=True).start()
-        for name in modules:  # the caller uses them too, once the workers are done
+
+    def import_here(self) -> None:
+        """Import the workers' modules in this process too, each in a thread of its own:
+        the caller uses them once the workers are done. Call it as this process starts
+        to wait outside Python (`hgjax run`: as XLA compiles its program), since a thread
+        importing beside Python work shares the interpreter's lock with it and slows it."""
+        for name in self.modules:
             threading.Thread(target=importlib.import_module, args=(name,), daemon=True).start()
 
     def _launch(self) -> None:

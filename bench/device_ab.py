@@ -33,11 +33,11 @@ def measure(trials: int) -> dict:
 
     rows = bench.concave_cube_trials(trials)
     device = jax.devices()[0]
-    lanes = bench.pool_lanes([device], len(rows))
+    wide, narrow = (bench.pool_lanes([device], len(rows), c) for c in (True, False))
     out = {}
     for name, kw in (
-        (f"{lanes}-lane pool, clustered cast", {"lanes": lanes, "clusters": True}),
-        (f"{lanes}-lane pool, brute-force cast", {"lanes": lanes, "clusters": False}),
+        (f"{wide}-lane pool, clustered cast", {"lanes": wide, "clusters": True}),
+        (f"{narrow}-lane pool, brute-force cast", {"lanes": narrow, "clusters": False}),
         ("one batch", {}),
     ):
         table, wall, compile_s, _ = bench.run_hgjax(rows, [device], **kw)

@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # The levers on a GPU's study, in one device call: the study cold under each variant of
 # COLD (`gpu_cold.sh`, --no-pictures, ROUNDS rounds), with PICTURES=1 once more as a
-# user runs it (the pictures drawn), then every trial of the study on the lane pool under
-# each variant of TRIALS (`gpu_variants.py`, REPEAT rounds), and with BENCH=1 `hgjax
-# bench --study`. COLD and TRIALS are ';'-separated variants, e.g.
+# user runs it (the pictures drawn), then every trial of the study on the lane pool
+# under each variant of TRIALS (`gpu_variants.py`, REPEAT rounds; TRIALS= leaves them
+# out), and with BENCH=1 `hgjax bench --study`. COLD and TRIALS are ';'-separated
+# variants, e.g.
 #   COLD='new .;old ../old' TRIALS='base 3700 brute;wide 7400 brute' PICTURES=1 BENCH=1 \
 #     bash bench/gpu_levers.sh
 # (the defaults are the first call's, PERFORMANCE.md v26). Run from the repository root
@@ -21,14 +22,16 @@ if [ -n "${PICTURES:-}" ]; then
   ARGS= ROUNDS=1 timeout 60 bash "$here/gpu_cold.sh" "pictures ${cold[0]#* }" \
     > "$OUT/cold_pictures.txt" 2>&1
 fi
-timeout 240 python3 "$here/gpu_variants.py" --repeat "${REPEAT:-2}" "${trials[@]}" \
-  > "$OUT/variants.txt" 2>&1
+if [ "${TRIALS-x}" != "" ]; then  # TRIALS= (set, empty) leaves them out
+  timeout 240 python3 "$here/gpu_variants.py" --repeat "${REPEAT:-2}" "${trials[@]}" \
+    > "$OUT/variants.txt" 2>&1
+fi
 if [ -n "${BENCH:-}" ]; then
   timeout 200 python3 -m hgjax.cli bench --study --json "$OUT/bench-study.json" \
     > "$OUT/bench-study.txt" 2>&1
 fi
 cat "$OUT/gpu.txt"; grep -A20 '^variant' "$OUT/cold_table.txt"
 [ -n "${PICTURES:-}" ] && tail -2 "$OUT/cold_pictures.txt"
-sed -n '/^$/,$p' "$OUT/variants.txt"
+[ -f "$OUT/variants.txt" ] && sed -n '/^$/,$p' "$OUT/variants.txt"
 [ -n "${BENCH:-}" ] && sed -n '/^path/,/^$/p' "$OUT/bench-study.txt"
 exit 0

@@ -37,7 +37,7 @@ def measure(unroll: str, trials: int) -> dict:
     rows = bench.concave_cube_trials(trials)
     devices = jax.devices("cpu")
     _, wall, compile_s, _ = bench.run_hgjax(
-        rows, devices, lanes=bench.pool_lanes(devices, len(rows))
+        rows, devices, lanes=bench.pool_lanes(devices, len(rows), clustered=True)
     )
     return {"trials_per_s": len(rows) / wall, "compile_s": compile_s}
 

@@ -48,7 +48,9 @@ def build(sweep, trials=None, devices=None, timed=None) -> Built:
     laws = runner.laws_of(sweep, names)
     model = run(
         "model",
-        lambda: program.make_model(devices, [scenes[k] for k in keys], controllers=laws),
+        lambda: program.make_model(
+            devices, [scenes[k] for k in keys], controllers=laws, trials=len(trials)
+        ),
     )
     return Built(sweep, trials, keys, names, model)
 
@@ -71,7 +73,7 @@ def first_chunk(built: Built, devices=None) -> FirstChunk:
     devices = jax.local_devices() if devices is None else devices
     size = program.chunk_size(devices, built.sweep.chunk_size, len(built.trials))
     rows, params = built.chunks(size)[0]
-    lanes = program.default_lanes(devices, size)
+    lanes = program.default_lanes(devices, size, built.model.clustered)
     if lanes is not None and lanes >= size:  # a pool as wide as the chunk is one batch
         lanes = None
     fn, place = program.batch_function(devices, lanes)

@@ -168,7 +168,7 @@ def simulate_trial(
     device = jax.local_devices()[0]
     program.enable_compilation_cache()
     objects = stack([scene.triangles(pad_to=padded(len(scene.mesh.faces)), dtype=dtype)])
-    model = Model(make_hand(), objects, program.clustered(device.platform))
+    model = Model(make_hand(), objects, program.clustered(device.platform, trials=1))
     model = model.with_controllers(lineup)
     if quat is None:  # as the sweep poses a trial (`sweep.expand`)
         xyzw = Rotation.from_euler("y", float(orientation_deg), degrees=True)

@@ -163,7 +163,7 @@ def run_hgjax(rows, devices, batch: int | None = None, lanes=None, mesh=None, cl
     """
     sweep = load_sweep(PAPER)
     device = devices[0]
-    cast = program.clustered(device.platform) if clusters is None else clusters
+    cast = program.clustered(device.platform, len(rows)) if clusters is None else clusters
     names = controller_names(rows)
     laws = runner.laws_of(sweep, names)
     with jax.default_device(device):
@@ -199,11 +199,11 @@ def run_hgjax(rows, devices, batch: int | None = None, lanes=None, mesh=None, cl
     return table, wall, compiled.compile_s, peak
 
 
-def pool_lanes(devices, n: int) -> int:
-    """The pool width in all that the runner's policy gives `n` trials on `devices`
-    (`program.pool_width`, for each device), also where the runner would step so few
-    as one batch: the bench shows the pool anyway."""
-    per = program.pool_width(devices[0].platform, n, len(devices))
+def pool_lanes(devices, n: int, clustered: bool) -> int:
+    """The pool width in all that the runner's policy gives `n` trials on `devices` with
+    that cast (`program.pool_width`, for each device), also where the runner would step
+    so few as one batch: the bench shows the pool anyway."""
+    per = program.pool_width(devices[0].platform, clustered, n, len(devices))
     return max(rollout.WIDTH, per) * len(devices)
 
 
@@ -261,8 +261,9 @@ def cpu_rows(rows: pd.DataFrame, every: pd.DataFrame | None = None) -> list[Row]
     pool on every trial is what a run gets per trial (on the 2-core CPU, PERFORMANCE.md
     v21, no more than on the subset)."""
     cpus = jax.devices("cpu")
-    cast = CAST_NAMES[program.clustered("cpu")]
-    lanes = pool_lanes(cpus, len(rows))
+    clusters = program.clustered("cpu", len(rows))
+    cast = CAST_NAMES[clusters]
+    lanes = pool_lanes(cpus, len(rows), clusters)
     on = f"{len(cpus)} devices" if len(cpus) > 1 else "1 device"
     out = [
         Row(name, "cpu", *run_hgjax(rows, cpus, lanes=width), cast=cast)
@@ -272,18 +273,20 @@ def cpu_rows(rows: pd.DataFrame, every: pd.DataFrame | None = None) -> list[Row]
         )
     ]
     if every is not None and len(every) > len(rows):
-        wide = pool_lanes(cpus, len(every))
+        wide = pool_lanes(cpus, len(every), clusters)
         name = f"hgjax, CPU ({on}), {wide}-lane pool, all trials"
         out.append(Row(name, "cpu", *run_hgjax(every, cpus, lanes=wide), cast=cast))
     return out
 
 
 def gpu_rows(rows: pd.DataFrame, gpu) -> list[Row]:
-    """hgjax on a GPU: the lane pool with each cast side by side, the default first, then
-    one batch with the default."""
-    lanes, default = pool_lanes([gpu], len(rows)), program.clustered(gpu.platform)
+    """hgjax on a GPU: the lane pool with each cast side by side, each on the lanes the
+    runner gives it, the default for so many trials first (`program.clustered`), then one
+    batch with the default."""
+    default = program.clustered(gpu.platform, len(rows))
     out = []
     for clusters in (default, not default):
+        lanes = pool_lanes([gpu], len(rows), clusters)
         name = f"hgjax, GPU, {lanes}-lane pool, {CAST_NAMES[clusters]}"
         run = run_hgjax(rows, [gpu], lanes=lanes, clusters=clusters)
         out.append(Row(name, gpu.platform, *run, cast=CAST_NAMES[clusters]))
@@ -394,13 +397,14 @@ def scaling(
     print(f"\n{'batch':>7} {'lanes':>6} {'trials/s':>10} {'peak MiB':>9} {'compile s':>9}")
     for b in batches:
         reps = rows.iloc[np.arange(b) % len(rows)]
-        lanes = program.default_lanes([device], b)
+        lanes = program.default_lanes([device], b, program.clustered(device.platform, b))
         t, w, c, m = run_hgjax(reps, [device], batch=b, lanes=lanes)
         print(f"{b:>7} {lanes or '-':>6} {b / w:>10.0f} {m:>9.0f} {c:>9.1f}")
         out.append({"batch": b, "lanes": lanes, "trials_per_s": b / w, "peak_mib": m})
     mesh = build_scene(EXPERIMENT).mesh
     vertices, faces = mesh.vertices, mesh.faces
-    lanes, base = program.default_lanes([device], len(rows)), None
+    cast = program.clustered(device.platform, len(rows))
+    lanes, base = program.default_lanes([device], len(rows), cast), None
     print(f"\n{'triangles':>9} {'us/trial':>9} {'peak MiB':>9} {'agree':>7}")
     for k in subdivisions:
         if k:

@@ -133,10 +133,14 @@ def cmd_run(args) -> int:
         process = (0, 1)
     reports = not args.no_report and process[0] == 0
     pictures = reports and not args.no_pictures
-    if pictures:  # before anything imports MuJoCo, which reads it once (the workers too)
+    # Before anything imports MuJoCo, which reads it once (the workers too): a run that
+    # draws nothing needs no GL context, whose import is a tenth of a second.
+    if pictures:
         from hgjax.render import choose_gl
 
         choose_gl()
+    else:
+        os.environ.setdefault("MUJOCO_GL", "disable")
     from hgjax.host.workers import picture_workers, report_workers
 
     replays = []  # the replays' programs, compiled beside the trials for the pictures

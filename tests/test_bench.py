@@ -69,9 +69,9 @@ def test_the_cpu_pool_also_runs_every_trial_where_the_references_run_a_subset(mo
     rows = pd.DataFrame({"trial_id": np.arange(600)})
     cpus = jax.devices("cpu")
     names = [r.path for r in bench.cpu_rows(rows[:20], rows)]
-    wide = bench.pool_lanes(cpus, 600)
+    wide = bench.pool_lanes(cpus, 600, True)
     assert names[2] == f"hgjax, CPU (1 device), {wide}-lane pool, all trials"
-    assert calls == [(20, None), (20, bench.pool_lanes(cpus, 20)), (600, wide)]
+    assert calls == [(20, None), (20, bench.pool_lanes(cpus, 20, True)), (600, wide)]
     calls.clear()
     assert len(bench.cpu_rows(rows[:20], rows[:20])) == 2 and len(calls) == 2
 
@@ -118,8 +118,8 @@ def test_scaling_runs_each_batch_as_the_runner_would_and_finer_meshes(monkeypatc
     rows = bench.concave_cube_trials(4)
     got = bench.scaling(rows, device, batches=(8, 256), subdivisions=(0, 1, 2))
     assert calls[:2] == [
-        (8, 8, default_lanes([device], 8), None),
-        (256, 256, default_lanes([device], 256), None),
+        (8, 8, default_lanes([device], 8, True), None),
+        (256, 256, default_lanes([device], 256, True), None),
     ]
     assert [c[3] for c in calls[2:]] == [own, 4 * own, 16 * own]
     assert [r["trials_per_s"] for r in got[:2]] == [16.0, 512.0]
@@ -138,7 +138,7 @@ def test_the_gpu_rows_run_the_pool_with_each_cast_side_by_side(monkeypatch, caps
     rays-per-second line describes the fastest GPU row's cast, picked by platform."""
     calls = []
     gpu, cpu = _FakeGPU(), jax.devices("cpu")[0]
-    default = program.clustered(gpu.platform)
+    default = program.clustered(gpu.platform, 4)
 
     def fake_run(rows, devices, batch=None, lanes=None, mesh=None, clusters=None):
         (device,) = devices
@@ -154,8 +154,9 @@ def test_the_gpu_rows_run_the_pool_with_each_cast_side_by_side(monkeypatch, caps
         quick=False, trials=4, scaling=False, json=None, physics=False, study=False
     )
     assert bench.main(args) == 0
-    lanes = bench.pool_lanes([gpu], 4)
+    lanes = bench.pool_lanes([gpu], 4, default)
     assert lanes == rollout.WIDTH  # 4 trials: the narrowest pool, where the runner steps a batch
+    assert bench.pool_lanes([gpu], 4, not default) == lanes
     assert calls[2:] == [("gpu", lanes, default), ("gpu", lanes, not default), ("gpu", None, None)]
     out = capsys.readouterr().out
     other = bench.CAST_NAMES[not default]
@@ -165,6 +166,12 @@ def test_the_gpu_rows_run_the_pool_with_each_cast_side_by_side(monkeypatch, caps
     assert ("cluster boxes" in analysis) == (not default)  # the fast row is the other cast
 
 
-def test_casts_go_through_the_clusters_on_the_cpu_only():
-    """The measured default: the CPU's casts through the clusters, a GPU's by brute force."""
-    assert program.clustered("cpu") and not program.clustered("gpu")
+def test_casts_go_through_the_clusters_where_they_pay():
+    """The measured default: the CPU's casts through the clusters at any size, a GPU's
+    from `CLUSTERED_FROM` trials of a program (below, their longer compile costs more
+    than they save), another platform's by brute force."""
+    assert program.clustered("cpu", 1) and program.clustered("cpu", 10**6)
+    many = program.CLUSTERED_FROM["gpu"]
+    assert not program.clustered("gpu", many - 1) and program.clustered("gpu", many)
+    assert not program.clustered("gpu", 14800)  # the study: the brute force
+    assert not program.clustered("tpu", 10**6)

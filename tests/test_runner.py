@@ -74,33 +74,38 @@ def test_a_lane_pool_changes_no_outcome(runs, tmp_path):
 
 
 @pytest.mark.parametrize(
-    "platform, devices, chunk, lanes",
+    "platform, clustered, devices, chunk, lanes",
     [
-        ("cpu", 1, 60, None),  # fewer than 16 lanes' worth: one batch
-        ("cpu", 1, 100, 25),
-        ("cpu", 1, 1024, 32),  # at most 32 a device
-        ("cpu", 2, 100, None),  # 12 a device
-        ("cpu", 2, 144, 36),  # the quick sweep on two cores: 18 each
-        ("cpu", 2, 2048, 64),
-        ("cpu", 16, 16384, 512),
-        ("gpu", 1, 1000, None),
-        ("gpu", 1, 2800, 1400),
-        ("gpu", 1, 14800, 7400),
-        ("gpu", 1, 16384, 8192),
-        ("gpu", 1, 65536, 8192),
-        ("gpu", 2, 32768, 16384),
-        ("tpu", 1, 16384, None),  # not measured: one batch
+        ("cpu", True, 1, 60, None),  # fewer than 16 lanes' worth: one batch
+        ("cpu", True, 1, 100, 25),
+        ("cpu", True, 1, 1024, 32),  # at most 32 a device
+        ("cpu", True, 2, 100, None),  # 12 a device
+        ("cpu", True, 2, 144, 36),  # the quick sweep on two cores: 18 each
+        ("cpu", True, 2, 2048, 64),
+        ("cpu", True, 16, 16384, 512),
+        ("cpu", False, 1, 1024, None),  # not measured: one batch
+        ("gpu", False, 1, 1000, None),  # brute force: a lane for every 4 trials
+        ("gpu", False, 1, 2800, 700),
+        ("gpu", False, 1, 14800, 3700),  # the study
+        ("gpu", False, 1, 16384, 4096),
+        ("gpu", False, 1, 65536, 4096),
+        ("gpu", False, 2, 32768, 8192),
+        ("gpu", True, 1, 1000, None),  # the clusters: a lane for every 2 trials
+        ("gpu", True, 1, 14800, 7400),
+        ("gpu", True, 1, 65536, 8192),
+        ("gpu", True, 2, 32768, 16384),
+        ("tpu", False, 1, 16384, None),  # not measured: one batch
     ],
 )
-def test_default_lanes(platform, devices, chunk, lanes):
-    """Lanes per device, whatever the machine's cores (a CPU device is a core,
-    `hgjax.host.cores`), shared among the devices."""
+def test_default_lanes(platform, clustered, devices, chunk, lanes):
+    """Lanes per device by platform and cast, whatever the machine's cores (a CPU
+    device is a core, `hgjax.host.cores`), shared among the devices."""
 
     class Device:
         pass
 
     Device.platform = platform
-    assert default_lanes([Device()] * devices, chunk) == lanes
+    assert default_lanes([Device()] * devices, chunk, clustered) == lanes
 
 
 def test_chunk_size_changes_no_trial(runs):

@@ -48,8 +48,9 @@ def write_report(run_dir: str | os.PathLike, workers: Workers | None = None) -> 
     With `workers` (`hgjax.host.workers.picture_workers`, which `hgjax run` starts before
     its trials for the typical trials' pictures, so they are up and warm by now), the
     figures are drawn in them, a share each (`figures.shares`), while this process
-    computes the statistics; with at least `REPORT_CORES` workers (a GPU's host), each
-    experiment's statistics are computed in them too. Without, one job after another
+    computes the statistics; with at least `REPORT_CORES` workers (a GPU's host), the
+    statistics are computed in them too (the study's findings, the summary and each
+    experiment's, side by side). Without, one job after another
     here (`hgjax report`, and `hgjax run --no-pictures` on fewer cores than
     `REPORT_CORES`: workers started for the report alone cost more than they save on a
     small machine, PERFORMANCE.md v9 and v19). The files are the same, byte for byte,
@@ -72,11 +73,13 @@ def write_report(run_dir: str | os.PathLike, workers: Workers | None = None) -> 
         df = load_trials(run)
     experiments = by_experiment(df)
     jobs = figure_jobs(df, run)
-    drawing, computing = [], {}
+    drawing, computing, whole = [], {}, {}
     if workers is not None and workers.processes >= REPORT_CORES:
-        # Cores to spare (a GPU's host): each experiment's statistics in a worker too,
-        # the largest first, ahead of the figures.
+        # Cores to spare (a GPU's host): the study's findings, the summary and each
+        # experiment's statistics in the workers too, the largest first, ahead of the
+        # figures.
         with profile.part("report/statistics"):
+            whole = {fn: workers.submit(fn, df) for fn in (study_rows, summary_table)}
             largest = sorted(experiments, key=lambda e: -len(experiments[e]))
             computing = {e: workers.submit(experiment_stats, experiments[e]) for e in largest}
     if workers is not None:
@@ -85,8 +88,8 @@ def write_report(run_dir: str | os.PathLike, workers: Workers | None = None) -> 
     # One BLAS thread: threaded LAPACK changes the ANOVAs' last digits with the number
     # of cores, and one thread gives the same files on every machine (a worker has one).
     with profile.part("report/statistics"), threadpool_limits(ONE_THREAD):
-        study = study_rows(df)
-        summary = summary_table(df)
+        study = whole[study_rows].result() if whole else study_rows(df)
+        summary = whole[summary_table].result() if whole else summary_table(df)
         stats = {
             e: computing[e].result() if computing else experiment_stats(g)
             for e, g in experiments.items()

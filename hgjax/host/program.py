@@ -29,37 +29,52 @@ from scenes.triangles import padded, stack
 DEFAULT_CHUNK = {"cpu": 1024, "gpu": 16384}
 """Trials per chunk and device when neither the sweep nor the command says: on a GPU a
 probe of 16,384 trials costs about 3 times one of 2,800 (H100), so bigger is faster."""
-POOL_LANES = {"cpu": (16, 32, 4), "gpu": (512, 8192, 2)}
-"""(fewest, most, trials a lane) of the lane pool on a device of each platform, when the
-command does not say: a chunk gets a lane for each `trials a lane` of its trials on each
-device, at most the most; with fewer lanes than the fewest it steps as one batch (so does
-a platform not listed). Measured (PERFORMANCE.md): on the 2-core CPU 32 lanes ran 144
-concave-cube trials 2.0× faster than one batch (the pool compiles longer there, hence no
-pool below 16 lanes a device); with one CPU device per core (`hgjax.host.cores`) 32
-lanes a device ran 2,048 trials faster than 16, 48 or 64 (v20), as 32 did on one device
-for both cores (v17). On an H100 the study's 14,800 trials ran 1.20× faster on 7,400
-lanes than on 3,700, and 1.42× faster than on 1,850 (v26, the clustered cast); 16,384
-trials on 4,096 lanes 1.27× and 2,800 on 933 lanes 1.09× faster than one batch. (One CPU
-device for all 16 cores of the H100's host ran 200 trials 2.2× faster as one batch than
-on 32 lanes, XLA spreading the batch over the cores: not the commands' default since
-v20, and not measured with a device per core.)"""
-CLUSTERED_PLATFORMS = ("cpu",)
-"""Device platforms whose casts go through the clusters of triangles; elsewhere every ray
-tests every triangle. The clusters were measured on the CPU only (PERFORMANCE.md, v5);
-GPUs keep the brute force, which was measured there, until the clusters have run on one."""
+POOL_LANES = {
+    ("cpu", True): (16, 32, 4),
+    ("gpu", False): (512, 4096, 4),
+    ("gpu", True): (512, 8192, 2),
+}
+"""(fewest, most, trials a lane) of the lane pool on a device, by its platform and cast
+(`clustered`), when the command does not say: a chunk gets a lane for each `trials a
+lane` of its trials on each device, at most the most; with fewer lanes than the fewest
+it steps as one batch (so does a pair not listed). Measured (PERFORMANCE.md): on the
+2-core CPU 32 lanes ran 144 concave-cube trials 2.0× faster than one batch (the pool
+compiles longer there, hence no pool below 16 lanes a device); with one CPU device per
+core (`hgjax.host.cores`) 32 lanes a device ran 2,048 trials faster than 16, 48 or 64
+(v20), as 32 did on one device for both cores (v17). On an H100 (v26) the study's 14,800
+trials: with the brute-force cast 11,511 trials/s on 3,700 lanes, 6,969 on 7,400, 6,483
+on 10,000 (its casts fill the card at 3,700), 4,795 as one batch; with the clusters
+11,063 on 1,850, 15,729 on 3,700, 18,810 on 7,400, 19,012 on 10,000. (One CPU device for
+all 16 cores of the H100's host ran 200 trials 2.2× faster as one batch than on 32
+lanes, XLA spreading the batch over the cores: not the commands' default since v20, and
+not measured with a device per core.)"""
+CLUSTERED_FROM = {"cpu": 0, "gpu": 50_000}
+"""The fewest trials of a program for which a device of each platform casts through the
+clusters of triangles (`Model.clustered`); below, and on a platform not listed, every ray
+tests every triangle. On the CPU the clusters are faster at any size (v5). On an H100
+(v26) they ran the study's trials 1.63× faster (18,810 against 11,511 trials/s, each
+cast on its own best lanes) but compiled 1.6 s longer (5.5 against 3.9 s): they pay
+from about 47,000 trials, so the study (14,800) keeps the brute force."""
 
 
-def clustered(platform: str) -> bool:
-    """Whether casts on a device of `platform` go through the clusters (`Model.clustered`)."""
-    return platform in CLUSTERED_PLATFORMS
+def clustered(platform: str, trials: int) -> bool:
+    """Whether a program of `trials` trials on a device of `platform` casts through the
+    clusters (`CLUSTERED_FROM`)."""
+    return platform in CLUSTERED_FROM and trials >= CLUSTERED_FROM[platform]
 
 
 def make_model(
-    devices, scenes, clusters: bool | None = None, controllers=None, coacd: Coacd | None = None
+    devices,
+    scenes,
+    clusters: bool | None = None,
+    controllers=None,
+    coacd: Coacd | None = None,
+    trials: int = 1,
 ) -> Model:
-    """The model of a run: the hand, the scenes' meshes padded to one triangle count and
-    stacked in order, the cast `devices` take (`clustered`, unless `clusters` says), and
-    the controllers (`laws.Controller`s, in order; default the built-ins).
+    """The model of a program of `trials` trials (by default a few): the hand, the
+    scenes' meshes padded to one triangle count and stacked in order, the cast `devices`
+    take for so many trials (`clustered`, unless `clusters` says), and the controllers
+    (`laws.Controller`s, in order; default the built-ins).
 
     coacd: None for geometric sensing; else physics sensing of the one scene in
     `scenes`, on its convex pieces cut with these parameters (`scenes.decompose`). One
@@ -68,7 +83,7 @@ def make_model(
     """
     pad = padded(max(len(s.mesh.faces) for s in scenes))
     objects = stack([s.triangles(pad_to=pad) for s in scenes])
-    cast = clustered(devices[0].platform) if clusters is None else clusters
+    cast = clustered(devices[0].platform, trials) if clusters is None else clusters
     model = Model(hand=make_hand(), objects=objects, clustered=cast)
     if coacd is not None:
         (scene,) = scenes
@@ -77,24 +92,25 @@ def make_model(
     return model if controllers is None else model.with_controllers(controllers)
 
 
-def pool_bounds(platform: str) -> tuple[int, int, int]:
-    """`POOL_LANES` of a device of `platform`: (fewest, most, trials a lane)."""
-    return POOL_LANES.get(platform, (0, 0, 1))
+def pool_bounds(platform: str, clustered: bool) -> tuple[int, int, int]:
+    """`POOL_LANES` of a device of `platform` with that cast: (fewest, most, trials a lane)."""
+    return POOL_LANES.get((platform, clustered), (0, 0, 1))
 
 
-def pool_width(platform: str, chunk: int, devices: int = 1) -> int:
+def pool_width(platform: str, clustered: bool, chunk: int, devices: int = 1) -> int:
     """Lanes per device that a chunk of `chunk` trials on `devices` devices of `platform`
-    would get from `POOL_LANES`, before the floor below which it steps as one batch."""
-    _, most, per_lane = pool_bounds(platform)
+    with that cast would get from `POOL_LANES`, before the floor below which it steps as
+    one batch."""
+    _, most, per_lane = pool_bounds(platform, clustered)
     return min(most, chunk // devices // per_lane)
 
 
-def default_lanes(devices, chunk: int) -> int | None:
-    """Lanes of the lane pool for a chunk of `chunk` trials on `devices` when the
-    command does not say (None: step the chunk as one batch)."""
+def default_lanes(devices, chunk: int, clustered: bool) -> int | None:
+    """Lanes of the lane pool for a chunk of `chunk` trials on `devices` with that cast
+    when the command does not say (None: step the chunk as one batch)."""
     platform = devices[0].platform
-    per = pool_width(platform, chunk, len(devices))
-    if per < max(pool_bounds(platform)[0], 1):
+    per = pool_width(platform, clustered, chunk, len(devices))
+    if per < max(pool_bounds(platform, clustered)[0], 1):
         return None
     return per * len(devices)
 

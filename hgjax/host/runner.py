@@ -119,20 +119,24 @@ def run_sweep(
                 compiling()
                 with profile.part("trials"):
                     res = program.result(started.outputs)
-                rundir.write_chunk(out, rows.assign(**columns.result_columns(res, len(rows))))
+                with profile.part("write"):
+                    rundir.write_chunk(out, rows.assign(**columns.result_columns(res, len(rows))))
                 bar.update(len(rows))
                 continue
             if g not in models:
                 with profile.part("mesh build"):
                     built = [scenes()[k] for k in keys[g]]
                 with profile.part("model"):
-                    models[g] = program.make_model(devices, built, controllers=laws, coacd=coacd)
+                    models[g] = program.make_model(
+                        devices, built, controllers=laws, coacd=coacd, trials=len(groups[g][1])
+                    )
                 padded[g] = int(models[g].objects.v0.shape[1])
             inputs = columns.trial_inputs(rows, sizes[g], keys[g], controllers=names)
             if g not in compiled:
                 bar.set_postfix_str("compiling")
                 # The lane pool is measured for geometric sensing only: physics steps as one batch.
-                wide = None if coacd else lanes or program.default_lanes(devices, sizes[g])
+                cast = models[g].clustered
+                wide = None if coacd else lanes or program.default_lanes(devices, sizes[g], cast)
                 compiled[g] = program.Program(
                     devices, models[g], params, inputs, wide, compiling=compiling
                 )
@@ -148,22 +152,26 @@ def run_sweep(
             compiling()  # a kept program loaded: nothing compiled
             with profile.part("trials"):
                 res = compiled[g](models[g], params, inputs, len(rows))
-            rundir.write_chunk(out, rows.assign(**columns.result_columns(res, len(rows))))
+            with profile.part("write"):
+                rundir.write_chunk(out, rows.assign(**columns.result_columns(res, len(rows))))
             bar.update(len(rows))
-    table = rundir.wait_for_all(out, trials, count)  # every process: all chunks are in
+    with profile.part("write"):
+        table = rundir.wait_for_all(out, trials, count)  # every process: all chunks are in
     if index != 0:
         return out
-    rundir.write_table(out, table)
-    ran = int((~trials["trial_id"].isin(done)).sum())
-    info = rundir.write_info(
-        out, **_info(t_start, len(trials), ran, max(sizes), compiled, padded, devices)
-    )
+    with profile.part("write"):
+        rundir.write_table(out, table)
+        ran = int((~trials["trial_id"].isin(done)).sum())
+        info = rundir.write_info(
+            out, **_info(t_start, len(trials), ran, max(sizes), compiled, padded, devices)
+        )
     if sweep.record and groups and groups[0][0] is None:  # physics trials keep no records yet
         # The geometric program's model, built again only when this process has none
         # (it ran none of it, or a warm start gave it the model's arrays alone).
         model = models.get(0)
         if not isinstance(model, Model):
-            model = program.make_model(devices, [scenes()[k] for k in keys[0]], controllers=laws)
+            built = [scenes()[k] for k in keys[0]]
+            model = program.make_model(devices, built, controllers=laws, trials=len(groups[0][1]))
         write_records(out, sweep, groups[0][1], model, keys[0], names)
     if report:
         _report(out, t_start, info["compile_s"], len(trials), workers)

@@ -107,7 +107,7 @@ def _statistics(cores: int) -> list[str]:
     """The statistics' modules, for workers of a machine of `cores` that computes the
     report's statistics in them (`write_report`: at least `REPORT_CORES`), so that they
     import SciPy's and statsmodels' once, in their server, beside the trials."""
-    return ["hgjax.analysis.stats"] if cores >= REPORT_CORES else []
+    return ["hgjax.analysis.stats", "hgjax.analysis.study"] if cores >= REPORT_CORES else []
 
 
 def one_thread() -> None:

@@ -6,6 +6,7 @@ is refused with a one-line `UserError`.
 """
 
 import difflib
+import functools
 import hashlib
 import inspect
 import json
@@ -404,7 +405,7 @@ def load_object(spec: str | os.PathLike, scale: float = 1.0) -> trimesh.Trimesh:
     if cached is not None:
         return cached
 
-    mesh = _parse_file(path, spec) if is_path else _BUILDERS[parsed[0]](**parsed[1])
+    mesh = _parse_file(path, spec) if is_path else _built(parsed[0], **parsed[1]).copy()
     mesh.apply_translation(-mesh.bounds.mean(axis=0))  # e.g. a dish cut below its end
     mesh.apply_scale(scale)
     _make_solid(mesh, where)
@@ -412,6 +413,14 @@ def load_object(spec: str | os.PathLike, scale: float = 1.0) -> trimesh.Trimesh:
     mesh = _from_arrays(mesh.vertices, mesh.faces)
     _write_cache(cache, mesh)
     return mesh
+
+
+@functools.cache
+def _built(name: str, **dims: float) -> trimesh.Trimesh:
+    """A built-in's mesh before it is scaled, built once a process: a sweep's object at
+    several scales (the study's concave cube at three) repeats no boolean. Callers scale
+    a copy, so each scale's mesh is the one its own build would give, bit for bit."""
+    return _BUILDERS[name](**dims)
 
 
 def summary(mesh: trimesh.Trimesh) -> dict:

@@ -176,6 +176,25 @@ def test_cache_hit_returns_identical_mesh(cache_dir, monkeypatch):
     assert first.vertices.dtype == second.vertices.dtype == np.float64
 
 
+def test_one_build_serves_every_scale_to_the_bit(cache_dir):
+    """A built-in is built once a process (`objects._built`) and each scale scales a
+    copy: the mesh at 1.5 after the one at 1.0 is the mesh built for 1.5 alone, and
+    scaling it changed nothing of the other."""
+    objects._built.cache_clear()
+    alone = objects.load_object("concave_cube", 1.5)
+    for entry in cache_dir.glob("*.npz"):
+        entry.unlink()
+    objects._built.cache_clear()
+    unit = objects.load_object("concave_cube", 1.0)
+    shared = objects.load_object("concave_cube", 1.5)
+    assert objects._built.cache_info().hits == 1
+    np.testing.assert_array_equal(alone.vertices, shared.vertices)
+    np.testing.assert_array_equal(alone.faces, shared.faces)
+    kept = objects._built("concave_cube")  # never scaled: as the builder made it
+    np.testing.assert_array_equal(kept.vertices, objects._BUILDERS["concave_cube"]().vertices)
+    assert np.ptp(unit.vertices, axis=0) == pytest.approx(np.ptp(alone.vertices, axis=0) / 1.5)
+
+
 def test_corrupt_cache_entry_is_rebuilt(cache_dir):
     first = objects.load_object("cube")
     (entry,) = cache_dir.glob("*.npz")

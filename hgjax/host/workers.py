@@ -16,6 +16,7 @@ import multiprocessing.connection
 import os
 import signal
 import threading
+import time
 from concurrent.futures import Future, ProcessPoolExecutor
 
 MIN_CORES = 2
@@ -27,6 +28,12 @@ cold start more than they saved its report (PERFORMANCE.md v19); on a GPU's 16-c
 host, whose trials leave the cores idle, they cut the report (v23). Between the two,
 not measured."""
 
+
+LAUNCH_HOLD_S = 0.25
+"""How long each worker's first job holds it (`Workers._launch`), so that no worker is
+idle, and so reused, before the caller has asked for the last one: that takes
+milliseconds (on the 2-core CPU all 16 of 16 workers started with holds of 0, 0.1, 0.25
+and 1 s); 0.25 s is the margin, and a job that comes in it waits that long at most."""
 
 ONE_THREAD = 1
 """BLAS/OpenMP threads of a worker process (`threadpoolctl`). N workers on N cores each
@@ -70,8 +77,14 @@ class Workers:
             threading.Thread(target=importlib.import_module, args=(name,), daemon=True).start()
 
     def _launch(self) -> None:
+        # A pool whose start method is not fork starts a worker at a job only where
+        # none is idle: one job would start one of them, and the rest would be forked
+        # at the report, one after another while its jobs wait (on a GPU's 16-core host
+        # the report's statistics waited 0.47 s for jobs of 0.2 s). One job a worker,
+        # each lasting past the last one's start, starts them all now.
         with contextlib.suppress(RuntimeError):  # closed before its workers were up
-            self._pool.submit(int)
+            for _ in range(self.processes):
+                self._pool.submit(time.sleep, LAUNCH_HOLD_S)
 
     def submit(self, fn, *args) -> Future:
         return self._pool.submit(fn, *args)

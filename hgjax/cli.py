@@ -162,7 +162,7 @@ def cmd_run(args) -> int:
             started=started,
             beside=_prepare_replays(sweep, replays) if pictures else None,
             workers=None if pictures else workers,
-            compiling=None if workers is None else workers.import_here,
+            compiling=None if workers is None else workers.caller_waits,
         )
         if pictures:  # the typical trials' pictures first: the report links them
             _pictures_and_report(out, sweep, workers, t_start, replays[0] if replays else None)
@@ -293,7 +293,8 @@ def parser() -> argparse.ArgumentParser:
         "--lanes",
         type=_positive_int,
         help="trials stepped at once; a lane whose trial ends takes the chunk's next "
-        "(default: a lane per 4 trials, 16 per CPU core and 512-4096 per GPU; "
+        "(default: a lane per 4 trials, 16-32 per CPU core and 512-4096 per GPU, "
+        "or per 2 trials up to 8192 on a GPU casting through clusters; "
         "a chunk with too few trials for that steps whole)",
     )
     r.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -25,11 +25,12 @@ def test_workers_run_one_blas_thread_each():
     assert threads and set(threads) == {1}, threads
 
 
-def test_every_worker_starts_with_the_pool():
+def test_start_all_starts_every_worker():
     """A forkserver pool starts a worker at a job only where none is idle, so one early
     job would leave the rest to start one by one when the report's jobs come; `Workers`
-    starts all of them as it starts (beside the caller's own start), before any job."""
-    with Workers(["numpy"], 3):
+    starts all of them at `start_all` (which `hgjax run` calls as XLA compiles)."""
+    with Workers(["numpy"], 3) as workers:
+        workers.start_all()
         deadline = time.time() + 60
         while time.time() < deadline and len(_children(_forkservers(os.getpid()))) < 3:
             time.sleep(0.05)

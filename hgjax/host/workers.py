@@ -30,7 +30,7 @@ not measured."""
 
 
 LAUNCH_HOLD_S = 0.25
-"""How long each worker's first job holds it (`Workers._launch`), so that no worker is
+"""How long each worker's first job holds it (`Workers.start_all`), so that no worker is
 idle, and so reused, before the caller has asked for the last one: that takes
 milliseconds (on the 2-core CPU all 16 of 16 workers started with holds of 0, 0.1, 0.25
 and 1 s); 0.25 s is the margin, and a job that comes in it waits that long at most."""
@@ -47,12 +47,12 @@ class Workers:
     """A pool of processes forked from a server that has imported `modules`.
 
     No worker pays those imports (MuJoCo, pandas and matplotlib for the pictures), and
-    the server's own import runs while the caller goes on; the caller's own, once it
-    waits outside Python (`import_here`). Each worker has `ONE_THREAD`, ignores
-    Ctrl-C (the caller gets it; `close` stops them) and exits with its caller, even one
-    killed outright. As with any `multiprocessing` pool, each worker imports the
-    caller's main module, which must run nothing on import (`if __name__ ==
-    "__main__":`); `hgjax`'s command does.
+    the server's own import runs while the caller goes on; the caller's own, and the
+    start of the other workers, once it waits outside Python (`caller_waits`). Each
+    worker has `ONE_THREAD`, ignores Ctrl-C (the caller gets it; `close` stops them) and
+    exits with its caller, even one killed outright. As with any `multiprocessing`
+    pool, each worker imports the caller's main module, which must run nothing on
+    import (`if __name__ == "__main__":`); `hgjax`'s command does.
     """
 
     def __init__(self, modules: list[str], processes: int | None = None):
@@ -77,14 +77,32 @@ class Workers:
             threading.Thread(target=importlib.import_module, args=(name,), daemon=True).start()
 
     def _launch(self) -> None:
-        # A pool whose start method is not fork starts a worker at a job only where
-        # none is idle: one job would start one of them, and the rest would be forked
-        # at the report, one after another while its jobs wait (on a GPU's 16-core host
-        # the report's statistics waited 0.47 s for jobs of 0.2 s). One job a worker,
-        # each lasting past the last one's start, starts them all now.
         with contextlib.suppress(RuntimeError):  # closed before its workers were up
-            for _ in range(self.processes):
-                self._pool.submit(time.sleep, LAUNCH_HOLD_S)
+            self._pool.submit(int)  # starts the server, and one worker once it is up
+
+    def start_all(self) -> None:
+        """Start every worker now, from a thread. A pool whose start method is not fork
+        starts a worker at a job only where none is idle, so the rest would be started at
+        the report, one after another while its jobs wait (on a GPU's 16-core host its
+        statistics waited 0.47 s for jobs of about 0.2 s): one job a worker, each held
+        `LAUNCH_HOLD_S`, starts them all."""
+
+        def launch():
+            with contextlib.suppress(RuntimeError):  # closed meanwhile
+                for _ in range(self.processes):
+                    self._pool.submit(time.sleep, LAUNCH_HOLD_S)
+
+        threading.Thread(target=launch, daemon=True).start()
+
+    def caller_waits(self) -> None:
+        """The caller now waits outside Python (`hgjax run`: as XLA compiles its program,
+        `run_sweep`'s `compiling`): import the workers' modules here too (`import_here`)
+        and start every worker (`start_all`). Both are Python work in this process, which
+        beside the caller's own Python shares the interpreter's lock with it and slows it:
+        on an H100's host, all 16 workers started during the trace left the lowering
+        1.2-1.3 s against 0.63 (PERFORMANCE.md v26)."""
+        self.import_here()
+        self.start_all()
 
     def submit(self, fn, *args) -> Future:
         return self._pool.submit(fn, *args)

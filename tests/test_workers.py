@@ -28,7 +28,7 @@ def test_workers_run_one_blas_thread_each():
 def test_start_all_starts_every_worker():
     """A forkserver pool starts a worker at a job only where none is idle, so one early
     job would leave the rest to start one by one when the report's jobs come; `Workers`
-    starts all of them at `start_all` (which `hgjax run` calls as XLA compiles)."""
+    starts all of them at `start_all` (which `hgjax run` calls as its trials start)."""
     with Workers(["numpy"], 3) as workers:
         workers.start_all()
         deadline = time.time() + 60

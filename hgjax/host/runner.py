@@ -63,7 +63,7 @@ def run_sweep(
       workers: `hgjax.host.workers.Workers` to draw the report's figures in, or None.
       compiling: called once, as the first program's XLA compile starts (`Program`), or
         as the first trials start where none is compiled: work for threads while this
-        process waits outside Python (`Workers.caller_waits`).
+        process waits outside Python (`Workers.import_here`).
 
     Raises:
       UserError: the sweep cannot run (`checks`), or `out` holds another run.

@@ -47,12 +47,13 @@ class Workers:
     """A pool of processes forked from a server that has imported `modules`.
 
     No worker pays those imports (MuJoCo, pandas and matplotlib for the pictures), and
-    the server's own import runs while the caller goes on; the caller's own, and the
-    start of the other workers, once it waits outside Python (`caller_waits`). Each
-    worker has `ONE_THREAD`, ignores Ctrl-C (the caller gets it; `close` stops them) and
-    exits with its caller, even one killed outright. As with any `multiprocessing`
-    pool, each worker imports the caller's main module, which must run nothing on
-    import (`if __name__ == "__main__":`); `hgjax`'s command does.
+    the server's own import runs while the caller goes on; the caller's own, once it
+    waits outside Python (`import_here`), and the other workers once it waits on its
+    devices (`start_all`). Each worker has `ONE_THREAD`, ignores Ctrl-C (the caller
+    gets it; `close` stops them) and exits with its caller, even one killed outright.
+    As with any `multiprocessing` pool, each worker imports the caller's main module,
+    which must run nothing on import (`if __name__ == "__main__":`); `hgjax`'s command
+    does.
     """
 
     def __init__(self, modules: list[str], processes: int | None = None):
@@ -83,9 +84,14 @@ class Workers:
     def start_all(self) -> None:
         """Start every worker now, from a thread. A pool whose start method is not fork
         starts a worker at a job only where none is idle, so the rest would be started at
-        the report, one after another while its jobs wait (on a GPU's 16-core host its
-        statistics waited 0.47 s for jobs of about 0.2 s): one job a worker, each held
-        `LAUNCH_HOLD_S`, starts them all."""
+        the report, one after another while its jobs wait (on an H100's 16-core host the
+        study's statistics waited 0.43-0.47 s for jobs of about 0.2 s): one job a worker,
+        each held `LAUNCH_HOLD_S`, starts them all. Starting them is Python work in this
+        process, which beside the caller's own shares the interpreter's lock with it:
+        call it once the caller waits on its devices (`hgjax run`: as its trials start).
+        There, all 16 started at the pool's start left the lowering 0.79-0.85 s against
+        0.34-0.39, and at XLA's compile the compile about 0.3 s longer (PERFORMANCE.md
+        v26)."""
 
         def launch():
             with contextlib.suppress(RuntimeError):  # closed meanwhile
@@ -93,16 +99,6 @@ class Workers:
                     self._pool.submit(time.sleep, LAUNCH_HOLD_S)
 
         threading.Thread(target=launch, daemon=True).start()
-
-    def caller_waits(self) -> None:
-        """The caller now waits outside Python (`hgjax run`: as XLA compiles its program,
-        `run_sweep`'s `compiling`): import the workers' modules here too (`import_here`)
-        and start every worker (`start_all`). Both are Python work in this process, which
-        beside the caller's own Python shares the interpreter's lock with it and slows it:
-        on an H100's host, all 16 workers started during the trace left the lowering
-        1.2-1.3 s against 0.63 (PERFORMANCE.md v26)."""
-        self.import_here()
-        self.start_all()
 
     def submit(self, fn, *args) -> Future:
         return self._pool.submit(fn, *args)

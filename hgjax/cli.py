@@ -160,7 +160,7 @@ def cmd_run(args) -> int:
             process=process,
             report=reports and not pictures,
             started=started,
-            beside=_beside_trials(sweep, workers, replays if pictures else None),
+            beside=_prepare_replays(sweep, replays) if pictures else None,
             workers=None if pictures else workers,
             compiling=None if workers is None else workers.import_here,
         )
@@ -174,25 +174,19 @@ def cmd_run(args) -> int:
     return 0
 
 
-def _beside_trials(sweep, workers, replays: list | None):
-    """What `run_sweep` calls as its first trials start, where this process waits on
-    its devices: start every worker (`Workers.start_all`), and with `replays` (a run
-    that draws pictures) `seeing.prepare`, its thread kept in `replays`, where the
-    trials run on an accelerator and leave the host's cores free. Not on the CPU: there
-    the trials' devices are its cores, and a compile beside them slowed them by more
-    than it saved the pictures (PERFORMANCE.md, v22)."""
+def _prepare_replays(sweep, into: list):
+    """What `run_sweep` calls as its first trials start: `seeing.prepare`, its thread
+    kept in `into`, where the trials run on an accelerator and leave the host's cores
+    free. Not on the CPU: there the trials' devices are its cores, and a compile beside
+    them slowed them by more than it saved the pictures (PERFORMANCE.md, v22)."""
 
     def beside(trials):
-        if workers is not None:
-            workers.start_all()
-        if replays is None:
-            return
         import jax
 
         from hgjax.seeing import prepare
 
         if jax.devices()[0].platform != "cpu":
-            replays.append(prepare(sweep, trials))
+            into.append(prepare(sweep, trials))
 
     return beside
 

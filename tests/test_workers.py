@@ -25,31 +25,6 @@ def test_workers_run_one_blas_thread_each():
     assert threads and set(threads) == {1}, threads
 
 
-def test_start_all_starts_every_worker():
-    """A forkserver pool starts a worker at a job only where none is idle, so one early
-    job would leave the rest to start one by one when the report's jobs come; `Workers`
-    starts all of them at `start_all` (which `hgjax run` calls as its trials start)."""
-    with Workers(["numpy"], 3) as workers:
-        workers.start_all()
-        deadline = time.time() + 60
-        while time.time() < deadline and len(_children(_forkservers(os.getpid()))) < 3:
-            time.sleep(0.05)
-        assert len(_children(_forkservers(os.getpid()))) == 3
-
-
-def _children(parents: list[int]) -> list[int]:
-    """The living processes whose parent is one of `parents`."""
-    found = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) in parents and fields[0] != "Z":
-            found.append(int(stat.parent.name))
-    return found
-
-
 SLOW_IMPORT = "import time\ntime.sleep(60)\n"
 
 CALLER = """

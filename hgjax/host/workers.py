@@ -16,7 +16,6 @@ import multiprocessing.connection
 import os
 import signal
 import threading
-import time
 from concurrent.futures import Future, ProcessPoolExecutor
 
 MIN_CORES = 2
@@ -28,12 +27,6 @@ cold start more than they saved its report (PERFORMANCE.md v19); on a GPU's 16-c
 host, whose trials leave the cores idle, they cut the report (v23). Between the two,
 not measured."""
 
-
-LAUNCH_HOLD_S = 0.25
-"""How long each worker's first job holds it (`Workers.start_all`), so that no worker is
-idle, and so reused, before the caller has asked for the last one: that takes
-milliseconds (on the 2-core CPU all 16 of 16 workers started with holds of 0, 0.1, 0.25
-and 1 s); 0.25 s is the margin, and a job that comes in it waits that long at most."""
 
 ONE_THREAD = 1
 """BLAS/OpenMP threads of a worker process (`threadpoolctl`). N workers on N cores each
@@ -48,12 +41,11 @@ class Workers:
 
     No worker pays those imports (MuJoCo, pandas and matplotlib for the pictures), and
     the server's own import runs while the caller goes on; the caller's own, once it
-    waits outside Python (`import_here`), and the other workers once it waits on its
-    devices (`start_all`). Each worker has `ONE_THREAD`, ignores Ctrl-C (the caller
-    gets it; `close` stops them) and exits with its caller, even one killed outright.
-    As with any `multiprocessing` pool, each worker imports the caller's main module,
-    which must run nothing on import (`if __name__ == "__main__":`); `hgjax`'s command
-    does.
+    waits outside Python (`import_here`). Each worker has `ONE_THREAD`, ignores
+    Ctrl-C (the caller gets it; `close` stops them) and exits with its caller, even one
+    killed outright. As with any `multiprocessing` pool, each worker imports the
+    caller's main module, which must run nothing on import (`if __name__ ==
+    "__main__":`); `hgjax`'s command does.
     """
 
     def __init__(self, modules: list[str], processes: int | None = None):
@@ -78,27 +70,16 @@ class Workers:
             threading.Thread(target=importlib.import_module, args=(name,), daemon=True).start()
 
     def _launch(self) -> None:
+        # Starts the server, and one worker once it is up. A pool whose start method is
+        # not fork starts the others at the jobs, one where none is idle: here at the
+        # report, whose jobs wait for them. Starting all 16 earlier on an H100's host,
+        # one job each (PERFORMANCE.md v26), cut the study's report from 0.89-0.95 s to
+        # 0.46-0.63, but their starts (0.08-0.13 s of CPU each, on the 2-core CPU)
+        # slowed whatever ran beside them by about as much:
+        # at the pool's start the lowering, at XLA's compile the compile, as the trials
+        # started the trials (XLA:GPU's host launches their loop); the wall the same.
         with contextlib.suppress(RuntimeError):  # closed before its workers were up
-            self._pool.submit(int)  # starts the server, and one worker once it is up
-
-    def start_all(self) -> None:
-        """Start every worker now, from a thread. A pool whose start method is not fork
-        starts a worker at a job only where none is idle, so the rest would be started at
-        the report, one after another while its jobs wait (on an H100's 16-core host the
-        study's statistics waited 0.43-0.47 s for jobs of about 0.2 s): one job a worker,
-        each held `LAUNCH_HOLD_S`, starts them all. Starting them is Python work in this
-        process, which beside the caller's own shares the interpreter's lock with it:
-        call it once the caller waits on its devices (`hgjax run`: as its trials start).
-        There, all 16 started at the pool's start left the lowering 0.79-0.85 s against
-        0.34-0.39, and at XLA's compile the compile about 0.3 s longer (PERFORMANCE.md
-        v26)."""
-
-        def launch():
-            with contextlib.suppress(RuntimeError):  # closed meanwhile
-                for _ in range(self.processes):
-                    self._pool.submit(time.sleep, LAUNCH_HOLD_S)
-
-        threading.Thread(target=launch, daemon=True).start()
+            self._pool.submit(int)
 
     def submit(self, fn, *args) -> Future:
         return self._pool.submit(fn, *args)

@@ -75,9 +75,9 @@ class Workers:
         # report, whose jobs wait for them. Starting all 16 earlier on an H100's host,
         # one job each (PERFORMANCE.md v26), cut the study's report from 0.89-0.95 s to
         # 0.46-0.63, but their starts (0.08-0.13 s of CPU each, on the 2-core CPU)
-        # slowed whatever ran beside them by about as much:
-        # at the pool's start the lowering, at XLA's compile the compile, as the trials
-        # started the trials (XLA:GPU's host launches their loop); the wall the same.
+        # slowed whatever ran beside them by about as much: at the pool's start the
+        # lowering, at XLA's compile the compile, as the trials started the trials
+        # (XLA:GPU's host launches their loop); the wall the same.
         with contextlib.suppress(RuntimeError):  # closed before its workers were up
             self._pool.submit(int)
 

@@ -149,7 +149,6 @@ def run_sweep(
                     kept = compiled[g].place(models[g], params, inputs, np.int32(len(rows)))
                     start_key = warm.key(sweep.text, chunk_size, lanes, devices)
                     warm.save(start_key, compiled[g], kept, models[g], _ids(rows), padded[g])
-            compiling()  # a kept program loaded: nothing compiled
             with profile.part("trials"):
                 res = compiled[g](models[g], params, inputs, len(rows))
             with profile.part("write"):

@@ -94,7 +94,7 @@ controllers = ["switching"]
 step_sizes_mm = [4]
 orientations_deg = [0, 45]
 [controller]
-t_max = 60.0  # not the study's 400 s: the quiet run's 45-degree trial times out (40 s of trials at 400)
+t_max = 60.0  # not the study's 400 s: the quiet 45-degree trial times out sooner
 [sensing]
 mode = "physics"
 force_noise_n = 0.01

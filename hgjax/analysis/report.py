@@ -36,7 +36,7 @@ from hgjax.analysis.stats import (
 from hgjax.analysis.study import STUDY_EFFECTS, study_rows, verdict_counts
 from hgjax.errors import UserError
 from hgjax.files import atomic_write
-from hgjax.host.workers import ONE_THREAD, REPORT_CORES, Workers
+from hgjax.host.workers import ONE_THREAD, Workers, computes_statistics
 from hgjax.names import CONVEX, SWITCHING, controller_label
 
 NUMERIC_COLUMNS = ("scale", "step_size_mm", "orientation_deg", "time_s", "n_probes")
@@ -74,7 +74,7 @@ def write_report(run_dir: str | os.PathLike, workers: Workers | None = None) -> 
     experiments = by_experiment(df)
     jobs = figure_jobs(df, run)
     drawing, computing, whole = [], {}, {}
-    if workers is not None and workers.processes >= REPORT_CORES:
+    if workers is not None and computes_statistics(workers.processes):
         # Cores to spare (a GPU's host): the study's findings, the summary and each
         # experiment's statistics in the workers too, the largest first, ahead of the
         # figures.

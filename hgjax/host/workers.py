@@ -111,11 +111,17 @@ def report_workers() -> Workers | None:
     return Workers(modules, cores) if cores >= REPORT_CORES else None
 
 
+def computes_statistics(processes: int) -> bool:
+    """Whether `processes` workers compute the report's statistics too, not only its
+    figures (`write_report`): at least `REPORT_CORES` of them, a GPU's host."""
+    return processes >= REPORT_CORES
+
+
 def _statistics(cores: int) -> list[str]:
     """The statistics' modules, for workers of a machine of `cores` that computes the
-    report's statistics in them (`write_report`: at least `REPORT_CORES`), so that they
-    import SciPy's and statsmodels' once, in their server, beside the trials."""
-    return ["hgjax.analysis.stats", "hgjax.analysis.study"] if cores >= REPORT_CORES else []
+    report's statistics in them (`computes_statistics`), so that they import SciPy's and
+    statsmodels' once, in their server, beside the trials."""
+    return ["hgjax.analysis.stats", "hgjax.analysis.study"] if computes_statistics(cores) else []
 
 
 def one_thread() -> None:

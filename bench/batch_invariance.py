@@ -9,7 +9,13 @@ both batches from `rollout.fresh` one `rollout.step` at a time, the first step a
 which their states differ and in which leaves. hgjax's tables rest on there being none
 (`tests/test_runner.py`: chunking changes nothing).
 
+With `--batches N,M,...` it instead runs the 16 trials repeated to fill a batch of each
+size (the first, at least 16, the reference) and prints, per size, which of its trials
+end otherwise than their own trial in the reference (trial i is the sweep's i mod 16):
+which batch widths a trial's floats depend on.
+
 Usage: python bench/batch_invariance.py [--small 3] [--steps 6] [--option NAME=VALUE ...]
+       python bench/batch_invariance.py --batches 16,8,24,32,40,48,64 [--option ...]
   e.g. python bench/batch_invariance.py --option xla_cpu_use_fusion_emitters=false
 """
 
@@ -50,6 +56,7 @@ def main() -> int:
     ap.add_argument("--small", type=int, default=3)
     ap.add_argument("--steps", type=int, default=6, help="steps to compare one by one")
     ap.add_argument("--option", action="append", default=[], metavar="NAME=VALUE")
+    ap.add_argument("--batches", help="batch sizes to compare, the first the reference")
     args = ap.parse_args()
     options = {k: _value(v) for k, _, v in (o.partition("=") for o in args.option)}
     jax.config.update("jax_enable_x64", False)
@@ -65,6 +72,8 @@ def main() -> int:
     k = args.small
     take = lambda n: jax.tree.map(lambda a: a[:n], inputs)  # noqa: E731
     batch = jax.jit(rollout.batch, compiler_options=options)
+    if args.batches:
+        return _batches(batch, model, params, inputs, [int(n) for n in args.batches.split(",")])
     whole, small = (_host(batch(model, params, take(n))) for n in (len(rows), k))
     moved = [
         i
@@ -99,6 +108,37 @@ def main() -> int:
         states = [step(take(n), s) for n, s in zip((len(rows), k), states, strict=True)]
     print(f"  the states agree for {args.steps} steps")
     return 1 if moved else 0
+
+
+def _batches(batch, model, params, inputs, sizes: list[int]) -> int:
+    """The trials repeated to fill each batch of `sizes`: which of each batch's trials end
+    otherwise than their own trial in the first size's batch (trial i of a batch is trial
+    i mod 16 of the sweep, so every copy is compared, wherever in the batch it runs)."""
+    whole = len(inputs.seed)
+    if sizes[0] < whole:
+        sys.exit(f"batch_invariance: the reference batch must hold all {whole} trials")
+
+    def filled(n):
+        return jax.tree.map(lambda a: np.resize(np.asarray(a), (n, *a.shape[1:])), inputs)
+
+    ends = {}
+    for n in sizes:
+        res = _host(batch(model, params, filled(n)))
+        ends[n] = (res.n_probes, res.x)
+    (pa, xa), moved_any = ends[sizes[0]], False
+    for n in sizes[1:]:
+        pb, xb = ends[n]
+        moved = [
+            i
+            for i in range(n)
+            if pa[i % whole] != pb[i] or not np.array_equal(xa[i % whole], xb[i])
+        ]
+        moved_any |= bool(moved)
+        print(
+            f"batch {sizes[0]} against {n} ({whole} trials repeated): "
+            f"{len(moved)} of {n} end otherwise {moved[:12]}"
+        )
+    return 1 if moved_any else 0
 
 
 if __name__ == "__main__":

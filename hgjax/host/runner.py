@@ -107,6 +107,17 @@ def run_sweep(
     ):
         started = None  # begun from another run's arguments: run it again the long way
     compiling = _once(compiling)
+
+    def model_of(g: int):
+        """The model of program group `g`: its objects' stack, the sweep's controllers."""
+        with profile.part("mesh build"):
+            built = [scenes()[k] for k in keys[g]]
+        with profile.part("model"):
+            coacd, rows = groups[g]
+            return program.make_model(
+                devices, built, controllers=laws, coacd=coacd, trials=len(rows)
+            )
+
     compiled, models, padded = {}, {}, {}
     with _progress(sweep, sum(len(rows) for _, rows, _ in mine), progress) as bar:
         for i, (g, rows, params) in enumerate(mine):
@@ -124,12 +135,7 @@ def run_sweep(
                 bar.update(len(rows))
                 continue
             if g not in models:
-                with profile.part("mesh build"):
-                    built = [scenes()[k] for k in keys[g]]
-                with profile.part("model"):
-                    models[g] = program.make_model(
-                        devices, built, controllers=laws, coacd=coacd, trials=len(groups[g][1])
-                    )
+                models[g] = model_of(g)
                 padded[g] = int(models[g].objects.v0.shape[1])
             inputs = columns.trial_inputs(rows, sizes[g], keys[g], controllers=names)
             if g not in compiled:
@@ -169,8 +175,7 @@ def run_sweep(
         # (it ran none of it, or a warm start gave it the model's arrays alone).
         model = models.get(0)
         if not isinstance(model, Model):
-            built = [scenes()[k] for k in keys[0]]
-            model = program.make_model(devices, built, controllers=laws, trials=len(groups[0][1]))
+            model = model_of(0)
         write_records(out, sweep, groups[0][1], model, keys[0], names)
     if report:
         _report(out, t_start, info["compile_s"], len(trials), workers)
